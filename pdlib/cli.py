@@ -1,0 +1,255 @@
+"""The ``pdlib`` command line (also ``python -m pdlib``).
+
+Each sub-command is a pair: ``_add_<name>(subparsers)`` builds its parser and sets
+``func`` to a ``_cmd_<name>(args) -> int`` that does the work by calling the library.
+Heavy imports happen inside the commands so that ``pdlib --help`` is instant.
+
+``pdlib bench <target>`` dispatches through :data:`BENCH_TARGETS`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Callable
+
+from pdlib import __version__
+from pdlib.config import PROFILES
+
+####################################################################################################
+# info
+####################################################################################################
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    import platform
+
+    from pdlib import motion, render
+
+    lines = [f"pdlib {__version__}", f"python {platform.python_version()} ({sys.executable})"]
+    for mod in ("numpy", "scipy", "torch", "mujoco", "matplotlib", "sklearn", "mediapy", "ipywidgets"):
+        try:
+            m = __import__(mod)
+            lines.append(f"{mod} {getattr(m, '__version__', '?')}")
+        except ImportError as e:  # report, do not fail: info is the tool for diagnosing installs
+            lines.append(f"{mod} MISSING ({e})")
+    lines.append(f"OpenGL backend: {render.gl_backend_report()}")
+    try:
+        clips = motion.available_clips()
+        lines.append(f"motion clips ({len(clips)}) in {motion.motions_dir()}: {', '.join(clips)}")
+    except ImportError as e:
+        lines.append(f"motion clips: none ({e})")
+    print("\n".join(lines))
+    return 0
+
+
+def _add_info(sub) -> None:
+    p = sub.add_parser("info", help="versions, OpenGL backend and the motion clips found")
+    p.set_defaults(func=_cmd_info)
+
+
+####################################################################################################
+# reproduce
+####################################################################################################
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from pdlib import reproduce
+
+    reproduce.run(profile=args.profile, only=args.only)
+    return 0
+
+
+def _add_reproduce(sub) -> None:
+    p = sub.add_parser("reproduce", help="regenerate the figures in figures/")
+    p.add_argument("--profile", choices=PROFILES, default=None, help="budget (default $PDLIB_PROFILE or full)")
+    p.add_argument("--only", nargs="*", default=None, help="figure names to make (default: all)")
+    p.set_defaults(func=_cmd_reproduce)
+
+
+####################################################################################################
+# bench
+####################################################################################################
+
+# target name -> function(args) -> dict printed as one JSON line
+BENCH_TARGETS: dict[str, Callable[[argparse.Namespace], dict]] = {}
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    result = BENCH_TARGETS[args.target](args)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for k, v in result.items():
+            print(f"{k}: {v}")
+    return 0
+
+
+def _add_bench(sub) -> None:
+    p = sub.add_parser("bench", help="micro-benchmarks; --json prints one JSON line")
+    p.add_argument("target", choices=sorted(BENCH_TARGETS) or None)
+    p.add_argument("--json", action="store_true", help="print one JSON line")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_cmd_bench)
+
+
+####################################################################################################
+# dm: the policy-space diffusion model (pdlib.dm)
+####################################################################################################
+
+
+def _dm_policy_set(args: argparse.Namespace, profile: str):
+    """The Policy-set to train on: a file written by PolicySet.save_npz, or the SYNTHETIC set."""
+    from pdlib import policyset
+
+    if args.data != "synthetic":
+        return policyset.load_npz(args.data)
+    n = args.n if args.n is not None else (8 if profile == "quick" else 40)
+    ps = policyset.synthetic_policy_set(n, cond_kind=args.cond_kind, seed=args.seed)
+    print(f"dm train: using a SYNTHETIC policy set ({n} policies, {args.cond_kind}); real policies come from "
+          "the training engine: pass --data FILE.npz")  # fmt: skip
+    return ps
+
+
+def _cmd_dm_train(args: argparse.Namespace) -> int:
+    import torch
+
+    from pdlib import dm
+    from pdlib.config import get_profile
+    from pdlib.diffusion import DiffusionConfig
+
+    profile = get_profile(args.profile)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    overrides = {k: v for k, v in dict(size=args.size, steps=args.steps, batch_size=args.batch_size, lr=args.lr,
+                                        seed=args.seed, chunk_size=args.chunk_size).items() if v is not None}  # fmt: skip
+    cond = args.cond or ("onehot" if args.cond_kind == "motion" else "scalar")
+    cfg = dm.TrainConfig.for_profile(profile, cond=cond, diffusion=DiffusionConfig(target=args.target), **overrides)
+    out = Path(args.out or f"runs/dm_{profile}")
+    ps = None if args.resume else _dm_policy_set(args, profile)
+    pd = dm.train(ps, cfg, out_dir=out, resume=args.resume, progress=not args.no_progress)
+    last = pd.history[-1] if pd.history else {}
+    print(json.dumps({"checkpoint": str(out / "checkpoint.pt"), "step": pd.step, "size": pd.cfg.size,
+                      "train_loss": last.get("train_eval"), "val_loss": last.get("val_loss"),
+                      "minutes": round(last.get("seconds", 0.0) / 60, 2), "synthetic": pd.train_set.synthetic}))  # fmt: skip
+    return 0
+
+
+def _cmd_dm_sample(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+
+    from pdlib import dm, memorisation
+    from pdlib.config import get_profile
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    out = Path(args.out or f"runs/dm_{get_profile(args.profile)}")
+    pd, _ = dm.PolicyDiffusion.load(out / "checkpoint.pt")
+    ref = pd.val_set if (args.at == "val" and pd.val_set is not None) else pd.train_set
+    idx = np.arange(args.n) % len(ref)  # cycle through the reference conditions
+    ref = ref.subset(idx)
+    theta = pd.sample(pd.cond_of(ref), ddim_steps=args.ddim_steps, eta=args.eta, seed=args.seed)
+    err = dm.relative_l2(theta, ref.theta)
+    mem = memorisation.memorisation_report(theta, pd.train_set.theta)
+    path = out / "samples.npz"
+    np.savez(path, theta=theta, cond=ref.cond, cond_names=np.array(ref.cond_names), labels=np.array(ref.labels),
+             synthetic=np.array(pd.train_set.synthetic))  # fmt: skip
+    mem.pop("nearest_index")
+    print(json.dumps({"samples": str(path), "n": int(len(theta)), "at": args.at, "ddim_steps": args.ddim_steps,
+                      "rel_l2_median": float(np.median(err)), "memorisation": mem,
+                      "synthetic": pd.train_set.synthetic}))  # fmt: skip
+    return 0
+
+
+def _add_dm(sub) -> None:
+    p = sub.add_parser("dm", help="policy-space diffusion model: train / sample")
+    dsub = p.add_subparsers(dest="dm_command", required=True)
+
+    def common(q):
+        q.add_argument("--profile", choices=PROFILES, default=None, help="budget (default $PDLIB_PROFILE or full)")
+        q.add_argument("--out", default=None, help="run folder with checkpoint.pt (default runs/dm_<profile>)")
+        q.add_argument("--seed", type=int, default=0)
+        q.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+
+    t = dsub.add_parser("train", help="train a DiT on a policy set (DDPM, 300 steps)")
+    common(t)
+    t.add_argument("--size", choices=("tiny", "small", "paper"), default=None, help="DiT size (quick: tiny, full: small)")
+    t.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
+    t.add_argument("--data", default="synthetic", help="'synthetic' or a PolicySet .npz file")
+    t.add_argument("--n", type=int, default=None, help="synthetic policies (quick 8, full 40)")
+    t.add_argument("--cond-kind", choices=("morph", "morph_terrain", "motion"), default="morph", help="synthetic set's condition")
+    t.add_argument("--cond", choices=("scalar", "onehot", "pca", "none"), default=None, help="condition encoding")
+    t.add_argument("--target", choices=("x0", "epsilon"), default="x0", help="what the DiT predicts")
+    t.add_argument("--steps", type=int, default=None)
+    t.add_argument("--batch-size", type=int, default=None)
+    t.add_argument("--lr", type=float, default=None)
+    t.add_argument("--chunk-size", type=int, default=None, help="split layers into tokens of at most this many numbers")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.set_defaults(func=_cmd_dm_train)
+
+    s = dsub.add_parser("sample", help="sample policies by DDIM at the validation (or training) conditions")
+    common(s)
+    s.add_argument("--n", type=int, default=64, help="policies to sample")
+    s.add_argument("--ddim-steps", type=int, default=50)
+    s.add_argument("--eta", type=float, default=0.0, help="DDIM eta: 0 deterministic, 1 DDPM-like")
+    s.add_argument("--at", choices=("val", "train"), default="val", help="whose conditions to sample at")
+    s.set_defaults(func=_cmd_dm_sample)
+
+
+def _bench_sample(args: argparse.Namespace) -> dict:
+    """Seconds to sample 64 policies with 50 DDIM steps from the ``small`` DiT (median of 3)."""
+    import statistics
+    import time
+
+    import torch
+
+    from pdlib.diffusion import GaussianDiffusion
+    from pdlib.dit import build_dit
+
+    n, steps, cond_dim = 64, 50, 10
+    torch.manual_seed(args.seed)
+    model = build_dit("small", cond_dim=cond_dim).eval()  # timing does not depend on the weights
+    diffusion = GaussianDiffusion()
+    cond = torch.rand(n, cond_dim) * 2 - 1
+    runs = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        diffusion.ddim_sample(model, cond, model.theta_dim, steps=steps, generator=torch.Generator().manual_seed(args.seed))
+        runs.append(time.perf_counter() - t0)
+    return {"target": "sample", "n": n, "ddim_steps": steps, "seconds": round(statistics.median(runs), 3),
+            "runs": [round(r, 3) for r in runs], "size": "small", "threads": torch.get_num_threads()}  # fmt: skip
+
+
+BENCH_TARGETS["sample"] = _bench_sample
+
+####################################################################################################
+# entry point
+####################################################################################################
+
+COMMANDS = [_add_info, _add_reproduce, _add_bench, _add_dm]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="pdlib", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"pdlib {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in COMMANDS:
+        add(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError, ImportError) as e:
+        # Bad input and missing pieces get one clear line, not a traceback.
+        print(f"pdlib {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,44 @@
+"""Run profiles and project paths.
+
+One code path, two budgets: the ``quick`` profile (CI, a first look: minutes) and the ``full``
+profile (the reproduction). Choose with the environment variable ``PDLIB_PROFILE`` or the
+``--profile`` flag of the CLI. Everything that has a budget reads it from here.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+PROFILES = ("quick", "full")
+
+
+def get_profile(profile: str | None = None) -> str:
+    """The active profile: ``profile`` if given, else ``$PDLIB_PROFILE``, else ``"full"``."""
+    p = profile or os.environ.get("PDLIB_PROFILE", "full")
+    if p not in PROFILES:
+        raise ValueError(f"unknown profile {p!r}: choose one of {PROFILES} (env PDLIB_PROFILE)")
+    return p
+
+
+def repo_root() -> Path | None:
+    """The source checkout this package runs from, or None for an installed wheel."""
+    root = Path(__file__).resolve().parent.parent
+    return root if (root / "pyproject.toml").is_file() else None
+
+
+def figures_dir() -> Path:
+    """Where figures are written: ``$PDLIB_FIGURES``, else ``<repo>/figures``, else ``./figures``."""
+    env = os.environ.get("PDLIB_FIGURES")
+    if env:
+        d = Path(env)
+    else:
+        root = repo_root()
+        d = root / "figures" if root is not None else Path.cwd() / "figures"
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def data_dir() -> Path:
+    """Data shipped inside the package (policies, encoder weights)."""
+    return Path(__file__).resolve().parent / "data"
