@@ -226,10 +226,100 @@ def _bench_sample(args: argparse.Namespace) -> dict:
 BENCH_TARGETS["sample"] = _bench_sample
 
 ####################################################################################################
+# train / eval: imitation policies (pdlib.ppo, pdlib.evaluate)
+####################################################################################################
+
+
+def parse_samples(text: str) -> int:
+    """``"20M"``, ``"500k"``, ``"1e6"`` or ``"4096"`` -> an int number of samples."""
+    t = str(text).strip().lower().replace("_", "")
+    mult = {"k": 1_000, "m": 1_000_000, "g": 1_000_000_000}.get(t[-1:], 1)
+    try:
+        n = int(float(t[:-1] if mult > 1 else t) * mult)
+    except ValueError:
+        raise ValueError(f"--samples {text!r}: use a number such as 4096, 500k or 20M") from None
+    if n < 1:
+        raise ValueError(f"--samples must be positive, got {text!r}")
+    return n
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from pdlib import env, ppo
+
+    cnp = None if args.cnp in (None, "none") else args.cnp
+    if cnp == "tpose":
+        cnp = "base/tpose"
+    env_cfg = env.EnvConfig(motion=args.motion, morph=args.morph, terrain=args.terrain, reward=args.reward)
+    cfg = ppo.PPOConfig(samples=parse_samples(args.samples), seed=args.seed, arch=args.arch,
+                        num_envs=args.num_envs, cnp_lambda=args.cnp_lambda if cnp else 0.0,
+                        max_wall_s=60.0 * args.max_minutes if args.max_minutes else float("inf"))  # fmt: skip
+    out = ppo.train(env_cfg, cfg, args.out, cnp=cnp, resume=not args.restart, progress=not args.no_progress,
+                    name=args.name)  # fmt: skip
+    print(f"wrote {out}")
+    return 0
+
+
+def _add_train(sub) -> None:
+    p = sub.add_parser("train", help="train an imitation policy with PPO (+ CNP); resumable")
+    p.add_argument("--motion", default="walk", help="clip name or 'tpose'")
+    p.add_argument("--morph", default="A", help="preset letter A-J or 'A+X'")
+    p.add_argument("--terrain", default="flat", help="'flat' or 'SCALE,DEPTH[,SEED]'")
+    p.add_argument("--cnp", default="tpose", help="CNP policy file or shipped name ('tpose' = base/tpose; 'none')")
+    p.add_argument("--cnp-lambda", type=float, default=0.02, help="CNP weight (paper: 0.02)")
+    p.add_argument("--samples", default="20M", help="environment steps, e.g. 500k, 20M")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--arch", default="compact", choices=["compact", "big"])
+    p.add_argument("--reward", default="tracking", choices=["tracking", "amp"])
+    p.add_argument("--num-envs", type=int, default=128)
+    p.add_argument("--max-minutes", type=float, default=None, help="stop after this much training wall time")
+    p.add_argument("--name", default=None, help="policy file name (default: the motion)")
+    p.add_argument("--out", required=True, help="run folder (checkpoint.pt, log.csv, <name>.policy)")
+    p.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cmd_train)
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from pdlib import evaluate, policy
+
+    pol = policy.load(policy.resolve(args.file))
+    over = {}
+    if args.morph:
+        over["morph"] = args.morph
+    res = evaluate.rollouts(pol, n=args.rollouts, seconds=args.seconds, seed=args.seed, progress=not args.json, **over)
+    summary = dict(policy=str(args.file), motion=pol.motion, rollouts=res["n"], seconds=args.seconds,
+                   fall_rate=res["fall_rate"], fall_rate_defined=res["fall_rate_defined"],
+                   tracking_error=round(res["mean_tracking_error"], 5),
+                   mean_seconds_survived=round(float(res["seconds"].mean()), 3), wall_s=round(res["wall_s"], 2))  # fmt: skip
+    print(json.dumps(summary) if args.json else "\n".join(f"{k}: {v}" for k, v in summary.items()))
+    return 0
+
+
+def _add_eval(sub) -> None:
+    p = sub.add_parser("eval", help="evaluate a policy file: fall rate and tracking error over rollouts")
+    p.add_argument("file", help="policy file, or a shipped name such as base/walk")
+    p.add_argument("--rollouts", type=int, default=256)
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--morph", default=None, help="run on another body (the naive default-policy baseline)")
+    p.add_argument("--json", action="store_true", help="print one JSON line")
+    p.set_defaults(func=_cmd_eval)
+
+
+def _bench_sim(args: argparse.Namespace) -> dict:
+    from pdlib import bench
+
+    return bench.sim(seed=args.seed)
+
+
+BENCH_TARGETS["sim"] = _bench_sim
+
+
+####################################################################################################
 # entry point
 ####################################################################################################
 
-COMMANDS = [_add_info, _add_reproduce, _add_bench, _add_dm]
+COMMANDS = [_add_info, _add_reproduce, _add_train, _add_eval, _add_bench, _add_dm]
 
 
 def build_parser() -> argparse.ArgumentParser:

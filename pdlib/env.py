@@ -1,0 +1,477 @@
+"""The batched imitation environment: N characters tracking a reference clip in MuJoCo.
+
+Physics (chosen by measurement, see README "Simulation speed"):
+
+* control at 30 Hz; ``substeps = 5`` physics steps of 1/150 s each, ``implicitfast`` integrator
+  (PD damping treated implicitly), 0.01 kg m^2 joint armature;
+* all N characters are stepped in C by ``mujoco.rollout`` on a thread pool over every core;
+  body poses, velocities and ground contacts come back as sensor data, so no per-character
+  Python runs between control steps.
+
+Observation (paper Sec. 3.2: "the same 223-dimensional state representation as AMP"), all in
+the root's *heading frame* (rotated about z so that the root faces +x)::
+
+    [0]          root height above the ground under it                    1
+    [1:43]       positions of bodies 1..14 relative to the root          14 x 3
+    [43:133]     orientations of the 15 bodies, tangent-normal 6D         15 x 6
+    [133:178]    linear velocities of the 15 bodies                       15 x 3
+    [178:223]    angular velocities of the 15 bodies                      15 x 3
+    [223:225]    (tracking reward only) phase of the clip: sin, cos          2
+
+Action: 28 PD targets, radians, one per hinge (``character.JOINT_NAMES``).
+
+Episodes start at a random frame of the clip (reference state initialisation), end early when a
+body other than the feet touches the ground (hands allowed for motions that need them; for the
+floor motions crawl, roll and getups no contact ends an episode) or when the root falls more than
+``fall_height`` below the reference, and are truncated at ``episode_seconds``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pdlib import character as C
+from pdlib import motion as M
+from pdlib.terrain import Terrain
+
+OBS_DIM = 223
+OBS_DIM_PHASE = 225
+ACT_DIM = C.NUM_DOF
+CONTROL_HZ = 30.0
+KEY_BODIES = ("right_wrist", "left_wrist", "right_ankle", "left_ankle")  # end effectors
+
+####################################################################################################
+# Config
+####################################################################################################
+
+
+@dataclass
+class EnvConfig:
+    """Settings of :class:`ImitationEnv`. Defaults reproduce the kit's training setup."""
+
+    motion: str = "walk"
+    """clip name (``motion.available_clips()``) or ``"tpose"`` (the CNP's standing T-pose)"""
+    morph: object = "A"
+    """a Morphology, a preset letter, ``"A+X"``, or a list of those, one per environment"""
+    terrain: object = "flat"
+    """a Terrain, ``"flat"``, ``"SCALE,DEPTH[,SEED]"``, or a list, one per environment"""
+    num_envs: int = 64
+    """characters simulated together (batch), >= 1"""
+    substeps: int = 5
+    """physics steps per 30-Hz control step; timestep = 1 / (30 * substeps) seconds"""
+    episode_seconds: float = 10.0
+    """time limit of an episode, seconds (truncation, not failure)"""
+    reward: str = "tracking"
+    """``"tracking"`` (DeepMimic-style, observation 225) or ``"amp"`` (discriminator, 223)"""
+    fall_height: float = 0.5
+    """metres below the reference root height at which an episode ends"""
+    early_termination: bool = True
+    """end an episode on a forbidden ground contact or a fall"""
+    nthread: int = field(default_factory=lambda: os.cpu_count() or 1)
+    """threads of the rollout pool (default: every core)"""
+    seed: int = 0
+    """seed of the start frames"""
+
+    @property
+    def obs_dim(self) -> int:
+        return OBS_DIM_PHASE if self.reward == "tracking" else OBS_DIM
+
+
+####################################################################################################
+# Quaternion and heading helpers (batched, wxyz)
+####################################################################################################
+
+
+def quat_to_mat(q: np.ndarray) -> np.ndarray:
+    """(..., 4) wxyz -> (..., 3, 3) rotation matrices."""
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    ], axis=-1).reshape(q.shape[:-1] + (3, 3))  # fmt: skip
+
+
+def heading(q: np.ndarray) -> np.ndarray:
+    """(...,) yaw in radians of wxyz quaternions: the angle of the rotated x axis about z."""
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def heading_inverse(q_root: np.ndarray) -> np.ndarray:
+    """(N, 3, 3): rotations that undo the root's heading (world -> heading frame)."""
+    yaw = heading(q_root)
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.zeros(yaw.shape + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1], R[..., 2, 2] = c, s, -s, c, 1.0
+    return R
+
+
+def observe(pos, quat, linvel, angvel, ground) -> np.ndarray:
+    """The 223 numbers from body states (N, 15, 3|4) and the ground height under the root (N,)."""
+    Rh = heading_inverse(quat[:, 0])  # (N, 3, 3)
+    rel = np.einsum("nij,nbj->nbi", Rh, pos[:, 1:] - pos[:, :1])  # (N, 14, 3)
+    mats = np.einsum("nij,nbjk->nbik", Rh, quat_to_mat(quat))  # (N, 15, 3, 3)
+    tan_norm = np.concatenate([mats[..., :, 0], mats[..., :, 2]], axis=-1)  # (N, 15, 6)
+    lv = np.einsum("nij,nbj->nbi", Rh, linvel)  # (N, 15, 3)
+    av = np.einsum("nij,nbj->nbi", Rh, angvel)  # (N, 15, 3)
+    n = len(pos)
+    height = (pos[:, 0, 2] - ground)[:, None]  # (N, 1)
+    return np.concatenate(
+        [height, rel.reshape(n, -1), tan_norm.reshape(n, -1), lv.reshape(n, -1), av.reshape(n, -1)], axis=1
+    )  # (N, 223)
+
+
+####################################################################################################
+# Reference tables: the clip on the 30-Hz grid, for each distinct body
+####################################################################################################
+
+
+@dataclass
+class Reference:
+    """The clip sampled at the control rate, with FK, for one morphology (J grid points)."""
+
+    qpos: np.ndarray  # (J, 35)
+    qvel: np.ndarray  # (J, 34)
+    pos: np.ndarray  # (J, 15, 3) body positions, metres
+    quat: np.ndarray  # (J, 15, 4)
+    linvel: np.ndarray  # (J, 15, 3)
+    angvel: np.ndarray  # (J, 15, 3)
+    obs: np.ndarray  # (J, 223): what a character exactly on the reference would observe
+    phase: np.ndarray  # (J,) in [0, 1)
+    num_starts: int  # start indices are 0 .. num_starts - 1
+
+
+def tpose_clip(morph="A") -> M.MotionClip:
+    """A still T-pose (arms out sideways, standing): the common neighbour policy's motion."""
+    q = np.zeros(C.NUM_DOF)
+    J = {n: i for i, n in enumerate(C.JOINT_NAMES)}
+    q[J["right_shoulder_x"]], q[J["left_shoulder_x"]] = -np.pi / 2, np.pi / 2
+    z = C.get_morphology(morph).leg_length() + 0.001
+    return M.MotionClip(name="tpose", fps=30.0, root_pos=np.array([[0, 0, z], [0, 0, z]], float),
+                        root_quat=np.array([[1.0, 0, 0, 0]] * 2), joints=np.stack([q, q]), loop=True)  # fmt: skip
+
+
+def load_reference_clip(motion: str, morph) -> M.MotionClip:
+    """The clip for ``motion`` retargeted to ``morph`` (``"tpose"`` is built, not loaded)."""
+    if motion == "tpose":
+        return tpose_clip(morph)
+    return M.retarget(M.load_clip(motion), morph)
+
+
+def build_reference(clip: M.MotionClip, morph, episode_steps: int) -> Reference:
+    """Tables of the clip at 30 Hz long enough for any start plus ``episode_steps`` steps."""
+    dt = 1.0 / CONTROL_HZ
+    if clip.loop:
+        num_starts = max(1, int(np.floor(clip.duration / dt)))
+        J = num_starts + episode_steps + 2
+    else:  # start anywhere but the last half second; the episode ends with the clip
+        J = int(np.floor(clip.duration / dt)) + 1
+        num_starts = max(1, J - int(0.5 * CONTROL_HZ))
+    t = np.arange(J) * dt
+    qpos = clip.sample(t)
+    qvel = M.qvel_from_qpos(qpos, dt)
+    if not clip.loop:
+        qvel[-1] = 0.0
+    m, d = M._kin_model(C.get_morphology(morph))
+    import mujoco
+
+    pos, quat = np.empty((J, 15, 3)), np.empty((J, 15, 4))
+    lin, ang = np.empty((J, 15, 3)), np.empty((J, 15, 3))
+    res = np.empty(6)
+    for j in range(J):
+        d.qpos[:], d.qvel[:] = qpos[j], qvel[j]
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_comVel(m, d)
+        pos[j], quat[j] = d.xpos[1:], d.xquat[1:]
+        for b in range(1, 16):
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, b, res, 0)
+            ang[j, b - 1], lin[j, b - 1] = res[:3], res[3:]
+    obs = observe(pos, quat, lin, ang, np.zeros(J))
+    phase = (t % clip.duration) / clip.duration if clip.duration > 0 else np.zeros(J)
+    return Reference(qpos, qvel, pos, quat, lin, ang, obs, phase, num_starts)
+
+
+####################################################################################################
+# The environment
+####################################################################################################
+
+
+def _as_list(x, n: int) -> list:
+    return list(x) if isinstance(x, (list, tuple)) else [x] * n
+
+
+def _sensor_xml(floor_contacts: list[str]) -> str:
+    rows = []
+    for b in C.BODY_NAMES:
+        rows.append(f'    <framepos objtype="xbody" objname="{b}"/>')
+        rows.append(f'    <framequat objtype="xbody" objname="{b}"/>')
+        rows.append(f'    <framelinvel objtype="xbody" objname="{b}"/>')
+        rows.append(f'    <frameangvel objtype="xbody" objname="{b}"/>')
+    for b in floor_contacts:
+        rows.append(f'    <contact body1="{b}" geom2="floor" data="found" num="1"/>')
+    return "  <sensor>\n" + "\n".join(rows) + "\n  </sensor>\n"
+
+
+class ImitationEnv:
+    """N characters imitating one clip; each may have its own morphology and terrain.
+
+    ``reset() -> obs (N, D)``; ``step(act (N, 28)) -> obs, rew, terminated, truncated, info``.
+    Finished characters restart at once (auto-reset); ``info["final_obs"]`` holds the last
+    observation of an episode that ended at this step, for bootstrapping truncated episodes.
+    """
+
+    def __init__(self, cfg: EnvConfig):
+        import mujoco
+        from mujoco import rollout
+
+        if cfg.num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {cfg.num_envs}")
+        if cfg.reward not in ("tracking", "amp"):
+            raise ValueError(f"reward must be 'tracking' or 'amp', got {cfg.reward!r}")
+        if not 1 <= cfg.substeps <= 40:
+            raise ValueError(f"substeps must be in [1, 40], got {cfg.substeps}")
+        self.cfg = cfg
+        N = self.num_envs = cfg.num_envs
+        self.morphs = [C.get_morphology(m) for m in _as_list(cfg.morph, N)]
+        self.terrains = [Terrain.parse(t) for t in _as_list(cfg.terrain, N)]
+        if len(self.morphs) != N or len(self.terrains) != N:
+            raise ValueError("morph and terrain lists must have one entry per environment")
+        self.motion = cfg.motion
+        floor_motion = cfg.motion in M.FLOOR_MOTIONS
+        allowed = set(C.FOOT_BODIES) | (set(C.HAND_BODIES) if cfg.motion in M.HAND_CONTACT_MOTIONS else set())
+        self.contact_bodies = [] if floor_motion else [b for b in C.BODY_NAMES if b not in allowed]
+        timestep = 1.0 / (CONTROL_HZ * cfg.substeps)
+        self.episode_steps = int(round(cfg.episode_seconds * CONTROL_HZ))
+
+        # one model (and reference table) per distinct (morphology, terrain)
+        keys = list(dict.fromkeys(zip(self.morphs, self.terrains)))
+        self._models, self._refs = {}, {}
+        sensors = _sensor_xml(self.contact_bodies)
+        for morph, terr in keys:
+            xml = C.build_mjcf(morph, None if terr.is_flat else terr, timestep).replace("</mujoco>", sensors + "</mujoco>")
+            self._models[(morph, terr)] = mujoco.MjModel.from_xml_string(xml)
+            if morph not in self._refs:
+                clip = load_reference_clip(cfg.motion, morph)
+                self._refs[morph] = build_reference(clip, morph, self.episode_steps)
+        self.models = [self._models[(m, t)] for m, t in zip(self.morphs, self.terrains)]
+        sizes = {(mm.nq, mm.nv, mm.nu, mm.nsensordata, mm.nhfielddata, mm.ngeom) for mm in self._models.values()}
+        if len(sizes) != 1:
+            raise ValueError("all environments must share one model layout: do not mix flat and rough "
+                             "terrain, or terrains of different extent/resolution, in one batch")  # fmt: skip
+        m0 = self.models[0]
+        self.timestep = timestep
+        self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self.nstate = mujoco.mj_stateSize(m0, self._spec)
+        if self.nstate != 1 + m0.nq + m0.nv + m0.na:
+            raise RuntimeError(f"unexpected MuJoCo state layout (size {self.nstate})")
+        self._datas = [mujoco.MjData(m0) for _ in range(max(1, cfg.nthread))]
+        self._pool = rollout.Rollout(nthread=max(1, cfg.nthread))
+        self._state = np.zeros((N, self.nstate))
+        self._out_state = np.zeros((N, cfg.substeps, self.nstate))
+        self._out_sens = np.zeros((N, cfg.substeps, m0.nsensordata))
+        self._ctrl = np.zeros((N, cfg.substeps, m0.nu))  # zero-order hold over the substeps
+        self._ref_of_env = [self._refs[m] for m in self.morphs]
+        self._same_ref = len(self._refs) == 1
+        self.rng = np.random.default_rng(cfg.seed)
+        self.start_idx = np.zeros(N, dtype=np.int64)
+        self.t_idx = np.zeros(N, dtype=np.int64)  # steps since episode start
+        self.origin = np.zeros((N, 3))  # ground offset of each env's reference (terrain)
+        self._last_sens = np.zeros((N, m0.nsensordata))
+        self.key_idx = [C.BODY_NAMES.index(b) for b in KEY_BODIES]
+
+    # ------------------------------------------------------------------------------------------
+    @property
+    def obs_dim(self) -> int:
+        return self.cfg.obs_dim
+
+    @property
+    def act_dim(self) -> int:
+        return ACT_DIM
+
+    def close(self):
+        self._pool.close() if hasattr(self._pool, "close") else None
+
+    def _ref(self, name: str, idx: np.ndarray) -> np.ndarray:
+        """Reference table ``name`` at per-env grid indices (N,) -> (N, ...)."""
+        if self._same_ref:
+            return getattr(self._refs[self.morphs[0]], name)[idx]
+        return np.stack([getattr(r, name)[i] for r, i in zip(self._ref_of_env, idx)])
+
+    def _ground(self, env_ids, x, y) -> np.ndarray:
+        return np.array([self.terrains[e].height_at(xx, yy) for e, xx, yy in zip(env_ids, x, y)]) \
+            if any(not self.terrains[e].is_flat for e in env_ids) else np.zeros(len(env_ids))
+
+    def _reset_envs(self, ids: np.ndarray):
+        import mujoco
+
+        if len(ids) == 0:
+            return
+        starts = np.array([self.rng.integers(self._ref_of_env[e].num_starts) for e in ids])
+        self.start_idx[ids], self.t_idx[ids] = starts, 0
+        qpos = np.stack([self._ref_of_env[e].qpos[s] for e, s in zip(ids, starts)])
+        qvel = np.stack([self._ref_of_env[e].qvel[s] for e, s in zip(ids, starts)])
+        g = self._ground(ids, qpos[:, 0], qpos[:, 1])
+        qpos[:, 2] += g
+        self.origin[ids] = 0.0
+        self.origin[ids, 2] = g
+        nq = self.models[0].nq
+        self._state[ids, 0] = 0.0
+        self._state[ids, 1 : 1 + nq] = qpos
+        self._state[ids, 1 + nq :] = qvel
+        # sensors of the new start state: one mj_forward per reset character
+        d = self._datas[0]
+        for k, e in enumerate(ids):
+            m = self.models[e]
+            d.qpos[:], d.qvel[:] = qpos[k], qvel[k]
+            mujoco.mj_forward(m, d)
+            self._last_sens[e] = d.sensordata
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self._reset_envs(np.arange(self.num_envs))
+        return self._observe(self._last_sens)
+
+    # ------------------------------------------------------------------------------------------
+    def _split(self, sens: np.ndarray):
+        n = len(sens)
+        body = sens[:, : 15 * 13].reshape(n, 15, 13)
+        return body[..., 0:3], body[..., 3:7], body[..., 7:10], body[..., 10:13]
+
+    def _ground_under_root(self, sens: np.ndarray) -> np.ndarray:
+        return self._ground(range(self.num_envs), sens[:, 0], sens[:, 1])
+
+    def _observe(self, sens: np.ndarray, ground: np.ndarray | None = None) -> np.ndarray:
+        pos, quat, lin, ang = self._split(sens)
+        ground = self._ground_under_root(sens) if ground is None else ground
+        obs = observe(pos, quat, lin, ang, ground)
+        if self.cfg.reward == "tracking":
+            ph = self._ref("phase", self.start_idx + self.t_idx) * 2 * np.pi
+            obs = np.concatenate([obs, np.sin(ph)[:, None], np.cos(ph)[:, None]], axis=1)
+        return obs.astype(np.float32)
+
+    def sim_state(self):
+        """(qpos (N, 35), qvel (N, 34)) of every character now."""
+        nq = self.models[0].nq
+        return self._state[:, 1 : 1 + nq].copy(), self._state[:, 1 + nq :].copy()
+
+    def body_poses(self):
+        """(pos (N, 15, 3), quat (N, 15, 4)) of every character now (for metrics and videos)."""
+        pos, quat, _, _ = self._split(self._last_sens)
+        return pos.copy(), quat.copy()
+
+    def reference_poses(self):
+        """(pos (N, 15, 3), quat (N, 15, 4)) of the reference at each character's current time."""
+        idx = self.start_idx + self.t_idx
+        return self._ref("pos", idx) + self.origin[:, None, :], self._ref("quat", idx)
+
+    def tracking_reward(self, sens, qpos, qvel, idx, ground) -> np.ndarray:
+        """DeepMimic's reward (Peng et al. 2018): 0.65 pose + 0.1 vel + 0.15 end effectors + 0.1 root.
+
+        The root term compares the horizontal position with the reference path and the height
+        above the ground under the root with the reference's height above its flat floor.
+        """
+        pos, quat, _, _ = self._split(sens)
+        r_q, r_v = self._ref("qpos", idx), self._ref("qvel", idx)
+        r_pos = self._ref("pos", idx) + self.origin[:, None, :]
+        pose_err = np.sum((qpos[:, 7:] - r_q[:, 7:]) ** 2, axis=1)
+        vel_err = np.sum((qvel[:, 6:] - r_v[:, 6:]) ** 2, axis=1)
+        ee = pos[:, self.key_idx] - pos[:, :1]
+        r_ee = r_pos[:, self.key_idx] - r_pos[:, :1]
+        ee_err = np.sum((ee - r_ee) ** 2, axis=(1, 2))
+        root_err = np.sum((pos[:, 0, :2] - r_pos[:, 0, :2]) ** 2, axis=1) \
+            + (pos[:, 0, 2] - ground - self._ref("pos", idx)[:, 0, 2]) ** 2
+        dq = np.abs(np.sum(quat[:, 0] * self._ref("quat", idx)[:, 0], axis=1)).clip(0, 1)
+        root_rot_err = (2 * np.arccos(dq)) ** 2
+        return (0.65 * np.exp(-2.0 * pose_err) + 0.10 * np.exp(-0.1 * vel_err)
+                + 0.15 * np.exp(-40.0 * ee_err) + 0.10 * np.exp(-10.0 * root_err - 5.0 * root_rot_err))  # fmt: skip
+
+    def step(self, act: np.ndarray):
+        act = np.asarray(act, dtype=np.float64)
+        if act.shape != (self.num_envs, ACT_DIM):
+            raise ValueError(f"act must have shape ({self.num_envs}, {ACT_DIM}), got {act.shape}")
+        self._ctrl[:] = act[:, None, :]
+        self._pool.rollout(self.models, self._datas, self._state, self._ctrl, nstep=self.cfg.substeps,
+                           state=self._out_state, sensordata=self._out_sens, skip_checks=True)  # fmt: skip
+        self._state[:] = self._out_state[:, -1]
+        sens = self._out_sens[:, -1]
+        self.t_idx += 1
+        idx = self.start_idx + self.t_idx
+        nq = self.models[0].nq
+        qpos, qvel = self._state[:, 1 : 1 + nq], self._state[:, 1 + nq :]
+        finite = np.isfinite(self._state).all(axis=1)
+        # rewards
+        info: dict = {}
+        sens = np.nan_to_num(sens)
+        ground = self._ground_under_root(sens)
+        if self.cfg.reward == "tracking":
+            rew = self.tracking_reward(sens, np.nan_to_num(qpos), np.nan_to_num(qvel), idx, ground)
+        else:
+            rew = np.zeros(self.num_envs)  # the AMP reward comes from the discriminator (pdlib.amp)
+        # termination
+        fell = ~finite
+        if self.cfg.early_termination:
+            if self.contact_bodies:
+                contact = self._out_sens[:, :, 15 * 13 :].max(axis=1)  # any substep
+                fell |= contact.max(axis=1) > 0.5
+            height = np.nan_to_num(qpos[:, 2], nan=-1e9) - ground  # root above the ground under it
+            fell |= height < self._ref("pos", idx)[:, 0, 2] - self.cfg.fall_height
+        ref_len = np.array([len(r.qpos) for r in self._ref_of_env])
+        truncated = ~fell & ((self.t_idx >= self.episode_steps) | (idx >= ref_len - 1))
+        done = fell | truncated
+        rew = np.where(fell, 0.0, rew)
+        self._last_sens[:] = sens
+        pos, quat, _, _ = self._split(sens)
+        # poses at the end of this step, kept before any auto-reset (for metrics and videos)
+        self.step_poses = dict(pos=pos.copy(), quat=quat.copy(),
+                               ref_pos=self._ref("pos", idx) + self.origin[:, None, :], ref_quat=self._ref("quat", idx))
+        obs = self._observe(self._last_sens, ground)
+        if done.any():
+            ids = np.flatnonzero(done)
+            info["final_obs"] = obs[ids].copy()
+            info["final_ids"] = ids
+            info["episode_steps"] = self.t_idx[ids].copy()
+            self._reset_envs(ids)
+            obs[ids] = self._observe(self._last_sens)[ids]
+        return obs, rew.astype(np.float32), fell, truncated, info
+
+
+####################################################################################################
+# Gymnasium-style vector API
+####################################################################################################
+
+
+class ImitationVecEnv:
+    """The same environment behind the Gymnasium vector-env interface, for other RL libraries.
+
+    ``reset(seed) -> (obs, info)``, ``step(act) -> (obs, rew, terminated, truncated, info)`` with
+    auto-reset; ``single_observation_space`` / ``single_action_space`` are ``gymnasium.spaces.Box``
+    when gymnasium is installed (``pip install gymnasium``), otherwise plain shapes.
+    """
+
+    def __init__(self, cfg: EnvConfig | None = None, **kw):
+        cfg = cfg or EnvConfig(**kw)
+        self.env = ImitationEnv(cfg)
+        self.num_envs = cfg.num_envs
+        try:
+            from gymnasium import spaces
+
+            self.single_observation_space = spaces.Box(-np.inf, np.inf, (cfg.obs_dim,), np.float32)
+            self.single_action_space = spaces.Box(-np.pi, np.pi, (ACT_DIM,), np.float32)
+        except ImportError:
+            self.single_observation_space = (cfg.obs_dim,)
+            self.single_action_space = (ACT_DIM,)
+
+    def reset(self, seed: int | None = None, options=None):
+        return self.env.reset(seed), {}
+
+    def step(self, act):
+        return self.env.step(act)
+
+    def close(self):
+        self.env.close()

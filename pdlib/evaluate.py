@@ -1,0 +1,106 @@
+"""Batched, seeded evaluation rollouts of a policy: falls, tracking error, body trajectories.
+
+A *fall* is what ends an episode early in :class:`pdlib.env.ImitationEnv`: a body other than the
+feet (and the hands, for motions that need them) touches the ground, or the root drops more
+than ``fall_height`` (0.5 m) below the reference. Floor motions (crawl, roll, getups) cannot fall
+by that rule; as in the paper their fall rate is reported as 0 with ``fall_rate_defined=False``.
+
+Each rollout starts at a random frame of the clip (seeded) and runs with the policy's mean
+action (no exploration noise) for ``seconds`` or until the clip ends (non-cyclic clips).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from pdlib import motion as M
+from pdlib import policy as P
+from pdlib.env import CONTROL_HZ, EnvConfig, ImitationEnv, heading_inverse
+
+
+def pose_error(pos: np.ndarray, quat: np.ndarray, ref_pos: np.ndarray, ref_quat: np.ndarray) -> np.ndarray:
+    """(N,) mean distance in metres between body points relative to the root, each in its heading frame."""
+    a = np.einsum("nij,nbj->nbi", heading_inverse(quat[:, 0]), pos - pos[:, :1])
+    b = np.einsum("nij,nbj->nbi", heading_inverse(ref_quat[:, 0]), ref_pos - ref_pos[:, :1])
+    return np.linalg.norm(a - b, axis=-1).mean(axis=1)
+
+
+def env_config_for(pol: P.Policy, **overrides) -> EnvConfig:
+    """The environment a policy was trained in (motion, body, terrain, reward), with overrides."""
+    from pdlib import character as C
+    from pdlib.terrain import Terrain
+
+    meta = pol.meta
+    morph = C.Morphology(**meta["morphology"]) if "morphology" in meta else "A"
+    terr = Terrain(**meta["terrain"]) if meta.get("terrain") else "flat"
+    cfg = EnvConfig(motion=meta.get("motion", "walk"), morph=morph, terrain=terr,
+                    reward=meta.get("reward", "tracking"), substeps=meta.get("substeps", 5))  # fmt: skip
+    return dataclasses.replace(cfg, **overrides)
+
+
+def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, batch: int = 256,
+             record: bool = False, progress: bool = False, **env_overrides) -> dict:
+    """Run ``n`` evaluation rollouts; returns per-rollout arrays and summary numbers.
+
+    Keys: ``fell`` (n,) bool, ``seconds`` (n,) time survived, ``tracking_error`` (n,) metres,
+    ``fall_rate``, ``fall_rate_defined``, ``mean_tracking_error``, ``wall_s``; with ``record``,
+    ``sim_pos``/``sim_quat``/``ref_pos``/``ref_quat`` lists of (T_i, 15, 3|4) body trajectories.
+    """
+    if n < 1:
+        raise ValueError(f"rollouts must be >= 1, got {n}")
+    t0 = time.perf_counter()
+    steps = int(round(seconds * CONTROL_HZ))
+    fell, alive_s, err = np.zeros(n, bool), np.zeros(n), np.zeros(n)
+    rec = {k: [] for k in ("sim_pos", "sim_quat", "ref_pos", "ref_quat")}
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=n, unit="rollout", desc="eval")
+    for b0 in range(0, n, batch):
+        nb = min(batch, n - b0)
+        cfg = env_config_for(pol, num_envs=nb, episode_seconds=seconds, seed=seed + b0, **env_overrides)
+        env = ImitationEnv(cfg)
+        obs = env.reset(seed=seed + b0)
+        alive = np.ones(nb, bool)
+        esum, ecount = np.zeros(nb), np.zeros(nb)
+        traj = {k: [] for k in rec}
+        for _ in range(steps):
+            act = pol.actor.act(obs, deterministic=True)
+            obs, _, term, trunc, info = env.step(act)
+            sp = env.step_poses  # poses at the end of the step, before any auto-reset
+            pos, quat, rpos, rquat = sp["pos"], sp["quat"], sp["ref_pos"], sp["ref_quat"]
+            e = pose_error(pos, quat, rpos, rquat)
+            esum += np.where(alive, e, 0.0)
+            ecount += alive
+            if record:
+                for k, v in zip(rec, (pos, quat, rpos, rquat)):
+                    traj[k].append(v.copy())
+            fell[b0 : b0 + nb] |= alive & term
+            alive &= ~(term | trunc)
+            if not alive.any():
+                break
+        alive_s[b0 : b0 + nb] = ecount / CONTROL_HZ
+        err[b0 : b0 + nb] = esum / np.maximum(ecount, 1)
+        if record:
+            for k in rec:
+                arr = np.stack(traj[k], axis=1)  # (nb, T, 15, d)
+                for i in range(nb):
+                    rec[k].append(arr[i, : int(ecount[i])])
+        env.close()
+        if bar is not None:
+            bar.update(nb)
+    if bar is not None:
+        bar.close()
+    defined = pol.motion not in M.FLOOR_MOTIONS
+    out = dict(
+        n=n, seconds_per_rollout=seconds, fell=fell, seconds=alive_s, tracking_error=err,
+        fall_rate=float(fell.mean()) if defined else 0.0, fall_rate_defined=defined,
+        mean_tracking_error=float(err.mean()), wall_s=time.perf_counter() - t0,
+    )  # fmt: skip
+    if record:
+        out.update(rec)
+    return out

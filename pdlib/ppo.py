@@ -1,0 +1,362 @@
+"""PPO with GAE and clipping, plus the paper's CNP regularization (Sec. 3.1).
+
+Background. PPO (Schulman et al. 2017) improves a stochastic policy from batches of its own
+experience by maximising a clipped surrogate objective; GAE (Schulman et al. 2016) estimates
+advantages. The paper adds a Gaussian prior around a *common neighbour policy* (CNP)::
+
+    # Eq. (CNP): L = L_RL + lambda * ||theta - theta_cnp||^2, lambda = 0.02 (paper Sec. 3.1)
+
+and starts the actor at theta_cnp, so the penalty starts at zero and policies for nearby tasks
+stay numerically close: the property the diffusion model relies on. The critic is separate, may
+normalise its input, and is not part of theta.
+
+Key equations::
+
+    delta_t = r_t + gamma * V(s_{t+1}) * (1 - done_t) - V(s_t)
+    A_t     = delta_t + gamma * lam * (1 - done_t) * A_{t+1}                 # GAE
+    L_clip  = -E[min(ratio * A, clip(ratio, 1 - eps, 1 + eps) * A)]
+    truncated episodes bootstrap: r_T += gamma * V(s_final)
+
+Pseudocode: for each iteration: roll out ``horizon`` steps of ``num_envs`` characters; compute
+GAE; for ``epochs`` passes over shuffled minibatches: step the actor on L_clip + CNP and the
+critic on the value error; log; checkpoint (atomic) so a killed run resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from pdlib import policy as P
+from pdlib.env import EnvConfig, ImitationEnv
+
+####################################################################################################
+# Config
+####################################################################################################
+
+
+@dataclass
+class PPOConfig:
+    """Hyper-parameters of :func:`train`. Every field: meaning, unit, typical range."""
+
+    samples: int = 20_000_000
+    """total environment steps (30-Hz control steps over all characters); 1e5 .. 1e8"""
+    num_envs: int = 128
+    """characters simulated in parallel; 16 .. 4096"""
+    horizon: int = 32
+    """control steps per character per iteration (batch = num_envs * horizon); 16 .. 256"""
+    epochs: int = 5
+    """passes over each batch; 1 .. 10"""
+    minibatch: int = 1024
+    """samples per gradient step; 256 .. 8192"""
+    gamma: float = 0.95
+    """discount per 30-Hz step (DeepMimic: 0.95); 0.9 .. 0.99"""
+    lam: float = 0.95
+    """GAE lambda; 0.9 .. 0.99"""
+    clip: float = 0.2
+    """PPO ratio clip epsilon; 0.1 .. 0.3"""
+    lr_actor: float = 5e-4
+    """Adam step size of the actor; 1e-5 .. 1e-3 (Adam moves a weight about lr per step, so the
+    output biases need ~1.5 / lr steps to cross from one pose to another)"""
+    lr_critic: float = 1e-3
+    """Adam step size of the critic; 1e-4 .. 3e-3"""
+    max_grad_norm: float = 1.0
+    """gradient clipping (global L2 norm)"""
+    action_std: float = 0.05
+    """fixed standard deviation of the Gaussian actions, radians (paper: fixed); 0.03 .. 0.3
+    (measured: with 0.1 rad of noise even the exact T-pose targets fall within 1.3 s)"""
+    cnp_lambda: float = 0.02
+    """weight of lambda * ||theta - theta_cnp||^2 (paper Sec. 3.1: 0.02; 0 = no CNP term)"""
+    arch: str = "compact"
+    """actor size: "compact" (128-32, paper) or "big" (1024-512 with input norm, AMP)"""
+    critic_hidden: tuple = (256, 128)
+    """critic MLP widths (not part of theta)"""
+    torch_threads: int = 1
+    """torch CPU threads; 1 leaves the other cores to the MuJoCo rollout pool (measured:
+    2 torch threads beside a busy core were 15x slower per update on the 2-core machine)"""
+    seed: int = 0
+    """seed of weights (without CNP), start frames and action noise"""
+    max_wall_s: float = float("inf")
+    """stop after this many seconds of training wall time (the samples budget still applies)"""
+    checkpoint_every: int = 1
+    """iterations between checkpoints (1: a kill loses no finished iteration)"""
+
+    @property
+    def batch(self) -> int:
+        return self.num_envs * self.horizon
+
+
+####################################################################################################
+# Maths
+####################################################################################################
+
+
+def gae(rew: np.ndarray, value: np.ndarray, next_value: np.ndarray, done: np.ndarray, gamma: float, lam: float):
+    """Advantages and returns, vectorised over envs. Shapes: (T, N); ``next_value`` (N,).
+
+    ``done[t]`` = 1 when the episode ended at step t (terminated or truncated; a truncated
+    step's reward already carries its bootstrap). Returns ``(adv, ret)`` of shape (T, N).
+    """
+    T = len(rew)
+    adv = np.zeros_like(rew)
+    last = np.zeros_like(next_value)
+    for t in reversed(range(T)):
+        nv = next_value if t == T - 1 else value[t + 1]
+        nonterminal = 1.0 - done[t]
+        delta = rew[t] + gamma * nv * nonterminal - value[t]
+        last = delta + gamma * lam * nonterminal * last
+        adv[t] = last
+    return adv, adv + value
+
+
+def cnp_penalty(actor: P.MLPActor, theta_cnp: torch.Tensor | None, lam: float) -> torch.Tensor:
+    """Eq. (CNP): lambda * ||theta - theta_cnp||^2 (paper Sec. 3.1); 0 without a CNP."""
+    if theta_cnp is None or lam == 0.0:
+        return torch.zeros(())
+    return lam * torch.sum((actor.theta_tensor() - theta_cnp) ** 2)
+
+
+class Critic(nn.Module):
+    """Value function V(s): its own input normalisation; not part of the policy vector."""
+
+    def __init__(self, obs_dim: int, hidden=(512, 256)):
+        super().__init__()
+        self.norm = P.RunningNorm(obs_dim)
+        layers, d = [], obs_dim
+        for h in hidden:
+            layers += [nn.Linear(d, h), nn.ReLU()]
+            d = h
+        layers.append(nn.Linear(d, 1))
+        self.v = nn.Sequential(*layers)
+
+    def forward(self, obs):
+        return self.v(self.norm(obs)).squeeze(-1)
+
+
+####################################################################################################
+# Training
+####################################################################################################
+
+LOG_FIELDS = ["iteration", "samples", "wall_s", "samples_per_s", "mean_reward", "episode_len",
+              "episodes", "loss_pi", "loss_v", "loss_cnp", "cnp_dist", "approx_kl", "clipfrac"]  # fmt: skip
+
+
+@dataclass
+class TrainState:
+    iteration: int = 0
+    samples: int = 0
+    wall_s: float = 0.0
+    log: list = field(default_factory=list)
+
+
+def _atomic_torch_save(obj, path: Path):
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def _write_log(path: Path, rows: list[dict]):
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
+def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Path | None = None,
+          resume: bool = True, progress: bool = True, meta: dict | None = None, name: str | None = None) -> Path:
+    """Train an imitation policy; returns the path of ``<out_dir>/<name>.policy``.
+
+    ``cnp`` is a policy file whose theta initialises the actor and anchors the CNP term
+    (``None``: random init, no CNP term -- how the T-pose CNP itself is trained). With
+    ``resume`` and a ``checkpoint.pt`` in ``out_dir``, training continues from it.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    name = name or env_cfg.motion
+    ckpt_path, log_path = out / "checkpoint.pt", out / "log.csv"
+    torch.set_num_threads(cfg.torch_threads)
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    env_cfg = dataclasses.replace(env_cfg, num_envs=cfg.num_envs, seed=cfg.seed)
+    env = ImitationEnv(env_cfg)
+    obs_dim = env.obs_dim
+    actor = P.make_actor(cfg.arch, obs_dim, cfg.action_std)
+    theta_cnp, cnp_meta = None, None
+    if cnp is not None:
+        pol = P.load(P.resolve(cnp))
+        if pol.actor.num_params() != actor.num_params() or pol.actor.obs_dim != obs_dim:
+            raise ValueError(f"CNP {cnp} has {pol.actor.num_params()} parameters for obs {pol.actor.obs_dim}; "
+                             f"this run needs {actor.num_params()} for obs {obs_dim} (same arch and reward)")  # fmt: skip
+        actor.set_theta(pol.theta)
+        theta_cnp = torch.as_tensor(pol.theta)
+        cnp_meta = pol.meta.get("name", Path(str(cnp)).stem)
+    else:  # from scratch: the output bias starts at the clip's mean pose, the rest is random
+        with torch.no_grad():
+            ref = env._refs[env.morphs[0]]
+            actor.pi[-1].bias.copy_(torch.as_tensor(ref.qpos[:, 7:].mean(0), dtype=torch.float32))
+    critic = Critic(obs_dim, cfg.critic_hidden)
+    opt_pi = torch.optim.Adam(actor.parameters(), lr=cfg.lr_actor, foreach=True)
+    opt_v = torch.optim.Adam(critic.parameters(), lr=cfg.lr_critic, foreach=True)
+    st = TrainState()
+    gen = torch.Generator().manual_seed(cfg.seed + 1)
+
+    if resume and ckpt_path.is_file():
+        ck = torch.load(ckpt_path, weights_only=False)
+        actor.load_state_dict(ck["actor"])
+        critic.load_state_dict(ck["critic"])
+        opt_pi.load_state_dict(ck["opt_pi"])
+        opt_v.load_state_dict(ck["opt_v"])
+        st = TrainState(**ck["state"])
+        env.rng = np.random.default_rng(ck["env_rng_seed"])
+        gen.manual_seed(int(ck["gen_seed"]))
+        if ck.get("theta_cnp") is not None:
+            theta_cnp = ck["theta_cnp"]
+
+    obs = env.reset(seed=cfg.seed + 7919 * st.iteration)
+    T, N = cfg.horizon, cfg.num_envs
+    buf_obs = np.zeros((T, N, obs_dim), np.float32)
+    buf_act = np.zeros((T, N, P.ACT_DIM), np.float32)
+    buf_logp, buf_val = np.zeros((T, N), np.float32), np.zeros((T, N), np.float32)
+    buf_rew, buf_done = np.zeros((T, N), np.float32), np.zeros((T, N), np.float32)
+
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=cfg.samples, initial=st.samples, unit="sample", unit_scale=True, desc=name, smoothing=0.1)
+    ep_ret, ep_len = np.zeros(N), np.zeros(N)
+    t_start = time.perf_counter() - st.wall_s
+    while st.samples < cfg.samples and st.wall_s < cfg.max_wall_s:
+        t_iter = time.perf_counter()
+        finished_rew, finished_len = [], []
+        # ---- rollout ------------------------------------------------------------------------------
+        for t in range(T):
+            o = torch.as_tensor(obs)
+            with torch.no_grad():
+                mu = actor(o)
+                a = mu + cfg.action_std * torch.randn(mu.shape, generator=gen)
+                logp = torch.distributions.Normal(mu, cfg.action_std).log_prob(a).sum(-1)
+                v = critic(o)
+            nobs, rew, term, trunc, info = env.step(a.numpy())
+            rew = rew.astype(np.float64)
+            if "final_ids" in info:
+                ids = info["final_ids"]
+                tr = trunc[ids]
+                if tr.any():  # truncated: bootstrap from the value of the last observation
+                    with torch.no_grad():
+                        vf = critic(torch.as_tensor(info["final_obs"][tr])).numpy()
+                    rew[ids[tr]] += cfg.gamma * vf
+            buf_obs[t], buf_act[t], buf_logp[t], buf_val[t] = obs, a.numpy(), logp.numpy(), v.numpy()
+            buf_rew[t], buf_done[t] = rew, (term | trunc)
+            ep_ret += rew
+            ep_len += 1
+            for i in np.flatnonzero(term | trunc):
+                finished_rew.append(ep_ret[i] / ep_len[i])
+                finished_len.append(ep_len[i])
+                ep_ret[i], ep_len[i] = 0.0, 0.0
+            obs = nobs
+        with torch.no_grad():
+            next_v = critic(torch.as_tensor(obs)).numpy()
+        adv, ret = gae(buf_rew, buf_val, next_v, buf_done, cfg.gamma, cfg.lam)
+        # ---- update -------------------------------------------------------------------------------
+        b_obs = torch.as_tensor(buf_obs.reshape(T * N, obs_dim))
+        b_act = torch.as_tensor(buf_act.reshape(T * N, -1))
+        b_logp = torch.as_tensor(buf_logp.reshape(-1))
+        b_adv = torch.as_tensor(adv.reshape(-1), dtype=torch.float32)
+        b_ret = torch.as_tensor(ret.reshape(-1), dtype=torch.float32)
+        critic.norm.update(b_obs)
+        if actor.norm is not None:
+            actor.norm.update(b_obs)
+        stats = dict(loss_pi=[], loss_v=[], loss_cnp=[], approx_kl=[], clipfrac=[])
+        idx = np.arange(T * N)
+        rng = np.random.default_rng(cfg.seed + st.iteration)
+        for _ in range(cfg.epochs):
+            rng.shuffle(idx)
+            for s in range(0, T * N, cfg.minibatch):
+                mb = torch.as_tensor(idx[s : s + cfg.minibatch])
+                dist = actor.dist(b_obs[mb])
+                new_logp = dist.log_prob(b_act[mb]).sum(-1)
+                ratio = torch.exp(new_logp - b_logp[mb])
+                a_mb = b_adv[mb]
+                a_mb = (a_mb - a_mb.mean()) / (a_mb.std() + 1e-8)
+                loss_pi = -torch.min(ratio * a_mb, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * a_mb).mean()
+                loss_cnp = cnp_penalty(actor, theta_cnp, cfg.cnp_lambda)  # Eq. (CNP)
+                opt_pi.zero_grad()
+                (loss_pi + loss_cnp).backward()
+                nn.utils.clip_grad_norm_(actor.parameters(), cfg.max_grad_norm)
+                opt_pi.step()
+                loss_v = ((critic(b_obs[mb]) - b_ret[mb]) ** 2).mean()
+                opt_v.zero_grad()
+                loss_v.backward()
+                nn.utils.clip_grad_norm_(critic.parameters(), cfg.max_grad_norm)
+                opt_v.step()
+                with torch.no_grad():
+                    lr_ = new_logp - b_logp[mb]
+                    stats["approx_kl"].append(float(((torch.exp(lr_) - 1) - lr_).mean()))
+                    stats["clipfrac"].append(float(((ratio - 1).abs() > cfg.clip).float().mean()))
+                stats["loss_pi"].append(float(loss_pi.detach()))
+                stats["loss_v"].append(float(loss_v.detach()))
+                stats["loss_cnp"].append(float(loss_cnp.detach()))
+        # ---- log and checkpoint ---------------------------------------------------------------------
+        st.iteration += 1
+        st.samples += T * N
+        st.wall_s = time.perf_counter() - t_start
+        cnp_dist = float(torch.linalg.norm(actor.theta_tensor().detach() - theta_cnp)) if theta_cnp is not None else 0.0
+        row = dict(
+            iteration=st.iteration, samples=st.samples, wall_s=round(st.wall_s, 2),
+            samples_per_s=round(T * N / (time.perf_counter() - t_iter), 1),
+            mean_reward=round(float(np.mean(buf_rew)), 5),
+            episode_len=round(float(np.mean(finished_len)), 2) if finished_len else "",
+            episodes=len(finished_len), cnp_dist=round(cnp_dist, 5),
+            **{k: round(float(np.mean(v)), 6) for k, v in stats.items()},
+        )  # fmt: skip
+        st.log.append(row)
+        if bar is not None:
+            bar.update(T * N)
+            bar.set_postfix(rew=row["mean_reward"], ep_len=row["episode_len"], refresh=False)
+        if st.iteration % cfg.checkpoint_every == 0 or st.samples >= cfg.samples or st.wall_s >= cfg.max_wall_s:
+            _write_log(log_path, st.log)
+            _atomic_torch_save(dict(actor=actor.state_dict(), critic=critic.state_dict(), opt_pi=opt_pi.state_dict(),
+                                    opt_v=opt_v.state_dict(), state=dataclasses.asdict(st), theta_cnp=theta_cnp,
+                                    env_rng_seed=int(env.rng.integers(2**62)),
+                                    gen_seed=int(torch.randint(2**62, (1,), generator=gen))), ckpt_path)  # fmt: skip
+            _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
+    if bar is not None:
+        bar.close()
+    env.close()
+    return out / f"{name}.policy"
+
+
+def _save_policy(path, actor, env_cfg: EnvConfig, cfg: PPOConfig, st: TrainState, cnp_name, extra):
+    from pdlib import character as C
+    from pdlib.terrain import Terrain
+
+    morph = C.get_morphology(env_cfg.morph if not isinstance(env_cfg.morph, list) else env_cfg.morph[0])
+    terr = Terrain.parse(env_cfg.terrain if not isinstance(env_cfg.terrain, list) else env_cfg.terrain[0])
+    meta = dict(
+        name=Path(path).stem, motion=env_cfg.motion, morphology=dataclasses.asdict(morph), terrain=terr.to_dict(),
+        reward=env_cfg.reward, substeps=env_cfg.substeps, cnp=cnp_name, cnp_lambda=cfg.cnp_lambda if cnp_name else 0.0,
+        seed=cfg.seed, samples=st.samples, iterations=st.iteration, wall_s=round(st.wall_s, 1),
+        ppo={k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},
+        last_log=st.log[-1] if st.log else {},
+    )  # fmt: skip
+    meta.update(extra or {})
+    P.save(path, actor, meta)
+
+
+def load_log(path: str | Path) -> list[dict]:
+    """Rows of a training ``log.csv`` as dicts of floats."""
+    with open(path) as f:
+        return [{k: (float(v) if v not in ("", None) else float("nan")) for k, v in r.items()} for r in csv.DictReader(f)]
+
+

@@ -1,0 +1,116 @@
+import numpy as np
+import pytest
+
+from pdlib import character as C
+from pdlib.env import OBS_DIM, EnvConfig, ImitationEnv, ImitationVecEnv, observe, quat_to_mat
+
+
+@pytest.fixture(scope="module")
+def walk_env():
+    return ImitationEnv(EnvConfig(motion="walk", num_envs=8, nthread=1))
+
+
+def test_observation_layout(walk_env):
+    obs = walk_env.reset(seed=0)
+    assert obs.shape == (8, 225) and obs.dtype == np.float32 and np.isfinite(obs).all()
+    assert EnvConfig(reward="amp").obs_dim == OBS_DIM == 1 + 14 * 3 + 15 * 6 + 15 * 3 + 15 * 3
+    ref = walk_env._ref("qpos", walk_env.start_idx)
+    assert np.allclose(obs[:, 0], ref[:, 2], atol=1e-5)  # [0]: root height (flat ground)
+    tn = obs[:, 43:133].reshape(8, 15, 6)  # tangent and normal are unit vectors
+    assert np.allclose(np.linalg.norm(tn[..., :3], axis=-1), 1, atol=1e-5)
+    assert np.allclose(np.linalg.norm(tn[..., 3:], axis=-1), 1, atol=1e-5)
+    assert np.allclose(np.sin(2 * np.pi * walk_env._ref("phase", walk_env.start_idx)), obs[:, 223], atol=1e-6)
+
+
+def test_observation_is_heading_invariant(rng):
+    """Turning and moving the whole character about z leaves the observation unchanged."""
+    pos = rng.normal(size=(1, 15, 3))
+    quat = rng.normal(size=(1, 15, 4))
+    quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
+    lin, ang = rng.normal(size=(1, 15, 3)), rng.normal(size=(1, 15, 3))
+    a = 0.7
+    qz = np.array([np.cos(a / 2), 0, 0, np.sin(a / 2)])
+    Rz = quat_to_mat(qz)
+
+    def qmul(p, q):
+        w1, x1, y1, z1 = p
+        w2, x2, y2, z2 = np.moveaxis(q, -1, 0)
+        return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                         w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], -1)  # fmt: skip
+
+    shift = np.array([3.0, -2.0, 0.0])
+    o1 = observe(pos, quat, lin, ang, np.zeros(1))
+    o2 = observe(pos @ Rz.T + shift, qmul(qz, quat), lin @ Rz.T, ang @ Rz.T, np.zeros(1))
+    assert np.allclose(o1, o2, atol=1e-9)
+
+
+def test_same_seed_same_rollout():
+    def run():
+        env = ImitationEnv(EnvConfig(motion="walk", num_envs=4, nthread=2, seed=3))
+        obs, out = env.reset(seed=3), []
+        act_rng = np.random.default_rng(0)
+        for _ in range(20):
+            obs, rew, term, trunc, _ = env.step(env._ref("qpos", env.start_idx + env.t_idx + 1)[:, 7:]
+                                                + 0.05 * act_rng.normal(size=(4, 28)))  # fmt: skip
+            out.append(np.concatenate([obs.ravel(), rew, term, trunc]))
+        return np.array(out)
+
+    assert np.array_equal(run(), run())
+
+
+def test_reference_actions_track_the_clip(walk_env):
+    """PD targets = the reference pose: high reward at first (the physics and the clip agree)."""
+    walk_env.reset(seed=1)
+    rews = []
+    for _ in range(5):
+        _, rew, term, _, _ = walk_env.step(walk_env._ref("qpos", walk_env.start_idx + walk_env.t_idx + 1)[:, 7:])
+        rews.append(rew)
+    assert np.mean(rews) > 0.5 and not term.any()
+
+
+def test_early_termination_and_reset(walk_env):
+    walk_env.reset(seed=2)
+    ended = False
+    for _ in range(90):  # zero targets while walking: it falls
+        obs, rew, term, trunc, info = walk_env.step(np.zeros((8, 28)))
+        if term.any():
+            ended = True
+            ids = info["final_ids"]
+            assert (walk_env.t_idx[ids] == 0).all()  # restarted at once
+            assert np.isfinite(obs).all()
+            break
+    assert ended
+
+
+def test_floor_motion_allows_contacts():
+    env = ImitationEnv(EnvConfig(motion="crawl", num_envs=2, nthread=1))
+    assert env.contact_bodies == []
+    env2 = ImitationEnv(EnvConfig(motion="cartwheel", num_envs=2, nthread=1))
+    assert "right_wrist" not in env2.contact_bodies and "chest" in env2.contact_bodies
+
+
+def test_per_env_bodies_and_terrain():
+    env = ImitationEnv(EnvConfig(motion="walk", num_envs=3, morph=["A", "J", "I"], terrain="0.5,0.5", nthread=1))
+    obs = env.reset(seed=0)
+    assert np.isfinite(obs).all()
+    assert obs[1, 0] > obs[0, 0] > obs[2, 0]  # J stands taller than A, A than I
+    obs, *_ = env.step(np.stack([env._ref_of_env[i].qpos[env.start_idx[i] + 1, 7:] for i in range(3)]))
+    assert np.isfinite(obs).all()
+
+
+def test_bad_inputs(walk_env):
+    with pytest.raises(ValueError, match="act must have shape"):
+        walk_env.step(np.zeros((3, 28)))
+    with pytest.raises(ValueError, match="reward"):
+        ImitationEnv(EnvConfig(reward="gail"))
+    with pytest.raises(ValueError, match="one model layout"):
+        ImitationEnv(EnvConfig(num_envs=2, terrain=["flat", "0.5,0.5"], nthread=1))
+
+
+def test_vector_env_api():
+    venv = ImitationVecEnv(motion="tpose", num_envs=2, nthread=1)
+    obs, info = venv.reset(seed=0)
+    assert obs.shape == (2, 225)
+    obs, rew, term, trunc, info = venv.step(np.zeros((2, 28)))
+    assert rew.shape == (2,) and term.dtype == bool
+    assert C.NUM_DOF == 28

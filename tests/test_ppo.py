@@ -1,0 +1,98 @@
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from pdlib import policy as P
+from pdlib import ppo
+from pdlib.env import EnvConfig
+
+
+def gae_reference(rew, value, next_value, done, gamma, lam):
+    """A plain loop, one environment at a time (CleanRL's form)."""
+    T, N = rew.shape
+    adv = np.zeros((T, N))
+    for n in range(N):
+        last = 0.0
+        for t in reversed(range(T)):
+            nv = next_value[n] if t == T - 1 else value[t + 1, n]
+            nonterminal = 1.0 - done[t, n]
+            delta = rew[t, n] + gamma * nv * nonterminal - value[t, n]
+            last = delta + gamma * lam * nonterminal * last
+            adv[t, n] = last
+    return adv, adv + value
+
+
+def test_gae_equals_reference_loop(rng):
+    T, N = 17, 5
+    rew, value, nv = rng.normal(size=(T, N)), rng.normal(size=(T, N)), rng.normal(size=N)
+    done = (rng.random((T, N)) < 0.2).astype(float)
+    adv, ret = ppo.gae(rew, value, nv, done, 0.95, 0.9)
+    adv_r, ret_r = gae_reference(rew, value, nv, done, 0.95, 0.9)
+    assert np.allclose(adv, adv_r, atol=1e-12) and np.allclose(ret, ret_r, atol=1e-12)
+    # no discounting, lam = 1, no dones: the advantage is the plain sum of rewards minus V
+    adv1, _ = ppo.gae(rew, value, np.zeros(N), np.zeros((T, N)), 1.0, 1.0)
+    assert np.allclose(adv1[0], rew.sum(0) - value[0])
+
+
+def test_cnp_gradient_closed_form():
+    actor = P.CompactActor(223)
+    theta_cnp = torch.as_tensor(actor.get_theta()) + 0.1 * torch.randn(actor.num_params())
+    lam = 0.02
+    loss = ppo.cnp_penalty(actor, theta_cnp, lam)
+    loss.backward()
+    grad = torch.cat([p.grad.reshape(-1) for p in actor.parameters()])
+    expect = 2 * lam * (actor.theta_tensor().detach() - theta_cnp)
+    assert torch.allclose(grad, expect, atol=1e-7)
+    with torch.no_grad():
+        assert float(loss) == pytest.approx(lam * float(((actor.theta_tensor() - theta_cnp) ** 2).sum()), rel=1e-5)
+
+
+def tiny_cfg(**kw):
+    return ppo.PPOConfig(**{**dict(samples=2 * 8 * 16, num_envs=8, horizon=16, epochs=2, minibatch=64), **kw})
+
+
+def test_two_iteration_smoke(tmp_path):
+    path = ppo.train(EnvConfig(motion="tpose"), tiny_cfg(), tmp_path / "tp", progress=False)
+    pol = P.load(path, expect={"motion": "tpose"})
+    log = ppo.load_log(tmp_path / "tp" / "log.csv")
+    assert [r["iteration"] for r in log] == [1, 2] and pol.meta["samples"] == 256
+    assert np.isfinite(pol.theta).all()
+    # fine-tune from it as CNP: the actor starts at theta_cnp, the CNP term is active
+    path2 = ppo.train(EnvConfig(motion="walk"), tiny_cfg(), tmp_path / "walk", cnp=path, progress=False)
+    pol2 = P.load(path2)
+    assert pol2.meta["cnp"] == "tpose" and pol2.meta["cnp_lambda"] == 0.02
+    log2 = ppo.load_log(tmp_path / "walk" / "log.csv")
+    d = np.linalg.norm(pol2.theta - pol.theta)
+    assert 0 < d and log2[-1]["cnp_dist"] == pytest.approx(d, rel=1e-3)
+
+
+def test_killed_run_resumes_without_losing_iterations(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "pdlib", "train", "--motion", "tpose", "--cnp", "none", "--samples", "100k",
+           "--num-envs", "8", "--out", str(out), "--no-progress"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log = out / "log.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not log.exists() or len(log.read_text().splitlines()) < 4):
+        time.sleep(0.2)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = ppo.load_log(log)
+    assert len(before) >= 3
+    # resume with a budget a few iterations beyond where it stopped
+    done = int(before[-1]["samples"])
+    target = done + 3 * 8 * 32
+    subprocess.run(cmd[:-6] + [f"{target}", "--num-envs", "8", "--out", str(out), "--no-progress"], check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=300)  # fmt: skip
+    after = ppo.load_log(log)
+    assert [r["iteration"] for r in after] == list(range(1, len(after) + 1))
+    same = [{k: (v if v == v else None) for k, v in r.items()} for r in after[: len(before)]]  # NaN -> None
+    assert same == [{k: (v if v == v else None) for k, v in r.items()} for r in before]  # kept as they were
+    assert after[-1]["samples"] == target
+    P.load(out / "tpose.policy")
