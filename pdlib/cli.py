@@ -252,7 +252,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     env_cfg = env.EnvConfig(motion=args.motion, morph=args.morph, terrain=args.terrain, reward=args.reward)
     cfg = ppo.PPOConfig(samples=parse_samples(args.samples), seed=args.seed, arch=args.arch,
                         num_envs=args.num_envs, cnp_lambda=args.cnp_lambda if cnp else 0.0,
-                        max_wall_s=60.0 * args.max_minutes if args.max_minutes else float("inf"))  # fmt: skip
+                        max_wall_s=60.0 * args.max_minutes if args.max_minutes else float("inf"),
+                        snapshot_every_s=60.0 * args.snapshot_minutes)  # fmt: skip
     out = ppo.train(env_cfg, cfg, args.out, cnp=cnp, resume=not args.restart, progress=not args.no_progress,
                     name=args.name)  # fmt: skip
     print(f"wrote {out}")
@@ -272,6 +273,7 @@ def _add_train(sub) -> None:
     p.add_argument("--reward", default="tracking", choices=["tracking", "amp"])
     p.add_argument("--num-envs", type=int, default=128)
     p.add_argument("--max-minutes", type=float, default=None, help="stop after this much training wall time")
+    p.add_argument("--snapshot-minutes", type=float, default=0.0, help="keep a policy snapshot this often")
     p.add_argument("--name", default=None, help="policy file name (default: the motion)")
     p.add_argument("--out", required=True, help="run folder (checkpoint.pt, log.csv, <name>.policy)")
     p.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
@@ -291,6 +293,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
                    fall_rate=res["fall_rate"], fall_rate_defined=res["fall_rate_defined"],
                    tracking_error=round(res["mean_tracking_error"], 5),
                    mean_seconds_survived=round(float(res["seconds"].mean()), 3), wall_s=round(res["wall_s"], 2))  # fmt: skip
+    if args.save:  # keep the numbers with the policy (its metadata "metrics", rewritten atomically)
+        pol.meta.setdefault("metrics", {})[f"eval_{args.rollouts}x{args.seconds:g}s_seed{args.seed}"] = summary
+        policy.save(policy.resolve(args.file), pol.actor, pol.meta)
     print(json.dumps(summary) if args.json else "\n".join(f"{k}: {v}" for k, v in summary.items()))
     return 0
 
@@ -303,6 +308,7 @@ def _add_eval(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--morph", default=None, help="run on another body (the naive default-policy baseline)")
     p.add_argument("--json", action="store_true", help="print one JSON line")
+    p.add_argument("--save", action="store_true", help="store the result in the policy file's metadata")
     p.set_defaults(func=_cmd_eval)
 
 

@@ -70,6 +70,9 @@ class EnvConfig:
     """metres below the reference root height at which an episode ends"""
     early_termination: bool = True
     """end an episode on a forbidden ground contact or a fall"""
+    init_noise: float = 0.0
+    """std of Gaussian noise added to the start pose's hinge angles (radians) and, times 10,
+    to its joint velocities (rad/s); evaluation uses it so seeded rollouts differ"""
     nthread: int = field(default_factory=lambda: os.cpu_count() or 1)
     """threads of the rollout pool (default: every core)"""
     seed: int = 0
@@ -315,6 +318,9 @@ class ImitationEnv:
         self.start_idx[ids], self.t_idx[ids] = starts, 0
         qpos = np.stack([self._ref_of_env[e].qpos[s] for e, s in zip(ids, starts)])
         qvel = np.stack([self._ref_of_env[e].qvel[s] for e, s in zip(ids, starts)])
+        if self.cfg.init_noise > 0:
+            qpos[:, 7:] += self.cfg.init_noise * self.rng.standard_normal(qpos[:, 7:].shape)
+            qvel[:, 6:] += 10 * self.cfg.init_noise * self.rng.standard_normal(qvel[:, 6:].shape)
         g = self._ground(ids, qpos[:, 0], qpos[:, 1])
         qpos[:, 2] += g
         self.origin[ids] = 0.0

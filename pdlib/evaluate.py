@@ -5,8 +5,10 @@ feet (and the hands, for motions that need them) touches the ground, or the root
 than ``fall_height`` (0.5 m) below the reference. Floor motions (crawl, roll, getups) cannot fall
 by that rule; as in the paper their fall rate is reported as 0 with ``fall_rate_defined=False``.
 
-Each rollout starts at a random frame of the clip (seeded) and runs with the policy's mean
-action (no exploration noise) for ``seconds`` or until the clip ends (non-cyclic clips).
+Each rollout starts at a random frame of the clip (seeded), with ``init_noise`` (default 0.02 rad
+on every hinge, 0.2 rad/s on its velocity) so that no two rollouts are the same even from the
+same frame (the T-pose has only one), and runs with the policy's mean action (no exploration
+noise) for ``seconds`` or until the clip ends (non-cyclic clips).
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ def env_config_for(pol: P.Policy, **overrides) -> EnvConfig:
 
 
 def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, batch: int = 256,
-             record: bool = False, progress: bool = False, **env_overrides) -> dict:
+             record: bool = False, progress: bool = False, init_noise: float = 0.02, **env_overrides) -> dict:
     """Run ``n`` evaluation rollouts; returns per-rollout arrays and summary numbers.
 
     Keys: ``fell`` (n,) bool, ``seconds`` (n,) time survived, ``tracking_error`` (n,) metres,
@@ -62,7 +64,8 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
         bar = tqdm(total=n, unit="rollout", desc="eval")
     for b0 in range(0, n, batch):
         nb = min(batch, n - b0)
-        cfg = env_config_for(pol, num_envs=nb, episode_seconds=seconds, seed=seed + b0, **env_overrides)
+        cfg = env_config_for(pol, num_envs=nb, episode_seconds=seconds, seed=seed + b0, init_noise=init_noise,
+                             **env_overrides)  # fmt: skip
         env = ImitationEnv(cfg)
         obs = env.reset(seed=seed + b0)
         alive = np.ones(nb, bool)

@@ -45,8 +45,9 @@ ACT_DIM = 28
 class RunningNorm(nn.Module):
     """Running mean / variance input standardisation (the big baseline only)."""
 
-    def __init__(self, dim: int, clip: float = 5.0):
+    def __init__(self, dim: int, clip: float = 5.0, eps: float = 1e-8):
         super().__init__()
+        self.eps = eps  # variance floor: features that barely vary are not blown up
         self.register_buffer("mean", torch.zeros(dim))
         self.register_buffer("var", torch.ones(dim))
         self.register_buffer("count", torch.tensor(1e-4))
@@ -61,7 +62,7 @@ class RunningNorm(nn.Module):
         self.count = tot
 
     def forward(self, x):
-        return ((x - self.mean) / torch.sqrt(self.var + 1e-8)).clamp(-self.clip, self.clip)
+        return ((x - self.mean) / torch.sqrt(self.var + self.eps)).clamp(-self.clip, self.clip)
 
 
 class MLPActor(nn.Module):

@@ -84,8 +84,19 @@ class PPOConfig:
     2 torch threads beside a busy core were 15x slower per update on the 2-core machine)"""
     seed: int = 0
     """seed of weights (without CNP), start frames and action noise"""
+    kl_target: float | None = None
+    """adaptive actor step size (as rl_games, which ASE/AMP use): divided by 1.5 when the
+    approximate KL of a minibatch exceeds 2x this, multiplied by 1.5 (up to ``lr_actor``) below
+    half; None = fixed (default). Measured on walk: the KL sums 28 dimensions of a 0.05-rad
+    Gaussian over unnormalised inputs (falling characters reach 70 rad/s), and targets of 0.01
+    and 0.05 both drove the step size to its 1e-5 floor, where nothing was learned"""
+    amp_grad_penalty: float = 5.0
+    """AMP reward only: gradient-penalty weight w_gp (paper Sec. 6.2 lowers it for slow motions)"""
     max_wall_s: float = float("inf")
     """stop after this many seconds of training wall time (the samples budget still applies)"""
+    snapshot_every_s: float = 0.0
+    """if > 0: also keep ``snapshots/<name>_<wall seconds>s.policy`` this often (for curves of
+    quality against wall time); 0 = none"""
     checkpoint_every: int = 1
     """iterations between checkpoints (1: a kill loses no finished iteration)"""
 
@@ -146,7 +157,8 @@ class Critic(nn.Module):
 ####################################################################################################
 
 LOG_FIELDS = ["iteration", "samples", "wall_s", "samples_per_s", "mean_reward", "episode_len",
-              "episodes", "loss_pi", "loss_v", "loss_cnp", "cnp_dist", "approx_kl", "clipfrac"]  # fmt: skip
+              "episodes", "loss_pi", "loss_v", "loss_cnp", "cnp_dist", "approx_kl", "clipfrac", "lr_actor",
+              "loss_d", "d_ref", "d_pi"]  # fmt: skip
 
 
 @dataclass
@@ -205,6 +217,11 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             ref = env._refs[env.morphs[0]]
             actor.pi[-1].bias.copy_(torch.as_tensor(ref.qpos[:, 7:].mean(0), dtype=torch.float32))
     critic = Critic(obs_dim, cfg.critic_hidden)
+    amp = None
+    if env_cfg.reward == "amp":
+        from pdlib.amp import AMP, AMPConfig
+
+        amp = AMP(list(env._refs.values()), AMPConfig(grad_penalty=cfg.amp_grad_penalty), seed=cfg.seed)
     opt_pi = torch.optim.Adam(actor.parameters(), lr=cfg.lr_actor, foreach=True)
     opt_v = torch.optim.Adam(critic.parameters(), lr=cfg.lr_critic, foreach=True)
     st = TrainState()
@@ -221,6 +238,8 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         gen.manual_seed(int(ck["gen_seed"]))
         if ck.get("theta_cnp") is not None:
             theta_cnp = ck["theta_cnp"]
+        if amp is not None and ck.get("amp") is not None:
+            amp.load_state_dict(ck["amp"])
 
     obs = env.reset(seed=cfg.seed + 7919 * st.iteration)
     T, N = cfg.horizon, cfg.num_envs
@@ -228,17 +247,19 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
     buf_act = np.zeros((T, N, P.ACT_DIM), np.float32)
     buf_logp, buf_val = np.zeros((T, N), np.float32), np.zeros((T, N), np.float32)
     buf_rew, buf_done = np.zeros((T, N), np.float32), np.zeros((T, N), np.float32)
+    buf_term, buf_boot = np.zeros((T, N), bool), np.zeros((T, N), np.float32)
+    buf_next = np.zeros((T, N, obs_dim), np.float32)  # the true next observation (before a reset)
 
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=cfg.samples, initial=st.samples, unit="sample", unit_scale=True, desc=name, smoothing=0.1)
-    ep_ret, ep_len = np.zeros(N), np.zeros(N)
+    ep_len = np.zeros(N)
     t_start = time.perf_counter() - st.wall_s
     while st.samples < cfg.samples and st.wall_s < cfg.max_wall_s:
         t_iter = time.perf_counter()
-        finished_rew, finished_len = [], []
+        finished_len = []
         # ---- rollout ------------------------------------------------------------------------------
         for t in range(T):
             o = torch.as_tensor(obs)
@@ -248,26 +269,30 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                 logp = torch.distributions.Normal(mu, cfg.action_std).log_prob(a).sum(-1)
                 v = critic(o)
             nobs, rew, term, trunc, info = env.step(a.numpy())
-            rew = rew.astype(np.float64)
+            buf_next[t] = nobs
+            buf_boot[t] = 0.0
             if "final_ids" in info:
                 ids = info["final_ids"]
+                buf_next[t, ids] = info["final_obs"]
                 tr = trunc[ids]
                 if tr.any():  # truncated: bootstrap from the value of the last observation
                     with torch.no_grad():
-                        vf = critic(torch.as_tensor(info["final_obs"][tr])).numpy()
-                    rew[ids[tr]] += cfg.gamma * vf
+                        buf_boot[t, ids[tr]] = cfg.gamma * critic(torch.as_tensor(info["final_obs"][tr])).numpy()
             buf_obs[t], buf_act[t], buf_logp[t], buf_val[t] = obs, a.numpy(), logp.numpy(), v.numpy()
-            buf_rew[t], buf_done[t] = rew, (term | trunc)
-            ep_ret += rew
+            buf_rew[t], buf_done[t], buf_term[t] = rew, (term | trunc), term
             ep_len += 1
             for i in np.flatnonzero(term | trunc):
-                finished_rew.append(ep_ret[i] / ep_len[i])
                 finished_len.append(ep_len[i])
-                ep_ret[i], ep_len[i] = 0.0, 0.0
+                ep_len[i] = 0.0
             obs = nobs
+        amp_stats = {}
+        if amp is not None:  # Eq. (AMP): the discriminator's reward for each transition
+            flat_s, flat_n = buf_obs.reshape(T * N, -1), buf_next.reshape(T * N, -1)
+            buf_rew[:] = amp.reward(flat_s, flat_n).reshape(T, N) * (~buf_term)
+            amp_stats = amp.update(flat_s[~buf_term.reshape(-1)], flat_n[~buf_term.reshape(-1)])
         with torch.no_grad():
             next_v = critic(torch.as_tensor(obs)).numpy()
-        adv, ret = gae(buf_rew, buf_val, next_v, buf_done, cfg.gamma, cfg.lam)
+        adv, ret = gae(buf_rew + buf_boot, buf_val, next_v, buf_done, cfg.gamma, cfg.lam)
         # ---- update -------------------------------------------------------------------------------
         b_obs = torch.as_tensor(buf_obs.reshape(T * N, obs_dim))
         b_act = torch.as_tensor(buf_act.reshape(T * N, -1))
@@ -302,8 +327,15 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                 opt_v.step()
                 with torch.no_grad():
                     lr_ = new_logp - b_logp[mb]
-                    stats["approx_kl"].append(float(((torch.exp(lr_) - 1) - lr_).mean()))
+                    kl = float(((torch.exp(lr_) - 1) - lr_).mean())
+                    stats["approx_kl"].append(kl)
                     stats["clipfrac"].append(float(((ratio - 1).abs() > cfg.clip).float().mean()))
+                if cfg.kl_target is not None:  # adaptive step size (rl_games' "adaptive" schedule)
+                    g = opt_pi.param_groups[0]
+                    if kl > 2.0 * cfg.kl_target:
+                        g["lr"] = max(g["lr"] / 1.5, 1e-5)
+                    elif kl < 0.5 * cfg.kl_target:
+                        g["lr"] = min(g["lr"] * 1.5, cfg.lr_actor)
                 stats["loss_pi"].append(float(loss_pi.detach()))
                 stats["loss_v"].append(float(loss_v.detach()))
                 stats["loss_cnp"].append(float(loss_cnp.detach()))
@@ -317,8 +349,9 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             samples_per_s=round(T * N / (time.perf_counter() - t_iter), 1),
             mean_reward=round(float(np.mean(buf_rew)), 5),
             episode_len=round(float(np.mean(finished_len)), 2) if finished_len else "",
-            episodes=len(finished_len), cnp_dist=round(cnp_dist, 5),
+            episodes=len(finished_len), cnp_dist=round(cnp_dist, 5), lr_actor=opt_pi.param_groups[0]["lr"],
             **{k: round(float(np.mean(v)), 6) for k, v in stats.items()},
+            **{k: round(v, 5) for k, v in amp_stats.items()},
         )  # fmt: skip
         st.log.append(row)
         if bar is not None:
@@ -328,9 +361,13 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             _write_log(log_path, st.log)
             _atomic_torch_save(dict(actor=actor.state_dict(), critic=critic.state_dict(), opt_pi=opt_pi.state_dict(),
                                     opt_v=opt_v.state_dict(), state=dataclasses.asdict(st), theta_cnp=theta_cnp,
+                                    amp=amp.state_dict() if amp is not None else None,
                                     env_rng_seed=int(env.rng.integers(2**62)),
                                     gen_seed=int(torch.randint(2**62, (1,), generator=gen))), ckpt_path)  # fmt: skip
             _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
+        if cfg.snapshot_every_s > 0 and st.wall_s >= cfg.snapshot_every_s * (len(list((out / "snapshots").glob("*.policy"))) + 1):
+            (out / "snapshots").mkdir(exist_ok=True)
+            _save_policy(out / "snapshots" / f"{name}_{int(st.wall_s):05d}s.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
     if bar is not None:
         bar.close()
     env.close()
