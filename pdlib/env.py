@@ -377,7 +377,19 @@ class ImitationEnv:
         return self._ref("pos", idx) + self.origin[:, None, :], self._ref("quat", idx)
 
     def tracking_reward(self, sens, qpos, qvel, idx, ground) -> np.ndarray:
-        """DeepMimic's reward (Peng et al. 2018): 0.65 pose + 0.1 vel + 0.15 end effectors + 0.1 root.
+        """A DeepMimic-style reward (Peng et al. 2018): 0.65 pose + 0.1 velocity + 0.15 end
+        effectors + 0.1 root, each term in [0, 1].
+
+        DeepMimic puts the *sum* of the joints' squared errors inside one exponential. Starting
+        from the T-pose CNP that gives almost nothing to learn from: the arms alone are 1.57 rad
+        off, so ``exp(-2 * 4.9) ~ 6e-5`` whatever the legs do (measured: 360k samples of PPO on
+        walk did not move it). Here each term is the *mean over its parts* of per-part
+        exponentials, so every hinge that is right earns its share at once::
+
+            pose = mean_j exp(-5 * (q_j - q^_j)^2)           28 hinges, radians
+            vel  = mean_j exp(-0.1 * (w_j - w^_j)^2)         28 hinges, rad/s
+            ee   = mean_e exp(-40 * |p_e - p^_e|^2)          hands and feet rel. to the root, metres
+            root = exp(-10 * |root - root^|^2 - 5 * angle(root, root^)^2)
 
         The root term compares the horizontal position with the reference path and the height
         above the ground under the root with the reference's height above its flat floor.
@@ -385,17 +397,16 @@ class ImitationEnv:
         pos, quat, _, _ = self._split(sens)
         r_q, r_v = self._ref("qpos", idx), self._ref("qvel", idx)
         r_pos = self._ref("pos", idx) + self.origin[:, None, :]
-        pose_err = np.sum((qpos[:, 7:] - r_q[:, 7:]) ** 2, axis=1)
-        vel_err = np.sum((qvel[:, 6:] - r_v[:, 6:]) ** 2, axis=1)
+        pose = np.exp(-5.0 * (qpos[:, 7:] - r_q[:, 7:]) ** 2).mean(axis=1)
+        vel = np.exp(-0.1 * (qvel[:, 6:] - r_v[:, 6:]) ** 2).mean(axis=1)
         ee = pos[:, self.key_idx] - pos[:, :1]
         r_ee = r_pos[:, self.key_idx] - r_pos[:, :1]
-        ee_err = np.sum((ee - r_ee) ** 2, axis=(1, 2))
+        ee_r = np.exp(-40.0 * np.sum((ee - r_ee) ** 2, axis=2)).mean(axis=1)
         root_err = np.sum((pos[:, 0, :2] - r_pos[:, 0, :2]) ** 2, axis=1) \
             + (pos[:, 0, 2] - ground - self._ref("pos", idx)[:, 0, 2]) ** 2
         dq = np.abs(np.sum(quat[:, 0] * self._ref("quat", idx)[:, 0], axis=1)).clip(0, 1)
         root_rot_err = (2 * np.arccos(dq)) ** 2
-        return (0.65 * np.exp(-2.0 * pose_err) + 0.10 * np.exp(-0.1 * vel_err)
-                + 0.15 * np.exp(-40.0 * ee_err) + 0.10 * np.exp(-10.0 * root_err - 5.0 * root_rot_err))  # fmt: skip
+        return 0.65 * pose + 0.10 * vel + 0.15 * ee_r + 0.10 * np.exp(-10.0 * root_err - 5.0 * root_rot_err)
 
     def step(self, act: np.ndarray):
         act = np.asarray(act, dtype=np.float64)
@@ -404,13 +415,17 @@ class ImitationEnv:
         self._ctrl[:] = act[:, None, :]
         self._pool.rollout(self.models, self._datas, self._state, self._ctrl, nstep=self.cfg.substeps,
                            state=self._out_state, sensordata=self._out_sens, skip_checks=True)  # fmt: skip
+        t_before = self._state[:, 0].copy()
         self._state[:] = self._out_state[:, -1]
         sens = self._out_sens[:, -1]
+        # MuJoCo resets a diverged simulation (NaN/huge accelerations) to the model's default
+        # state, time 0: a time that did not advance by one control step is such a reset
+        diverged = np.abs(self._state[:, 0] - t_before - self.cfg.substeps * self.timestep) > 0.5 * self.timestep
         self.t_idx += 1
         idx = self.start_idx + self.t_idx
         nq = self.models[0].nq
         qpos, qvel = self._state[:, 1 : 1 + nq], self._state[:, 1 + nq :]
-        finite = np.isfinite(self._state).all(axis=1)
+        finite = np.isfinite(self._state).all(axis=1) & ~diverged
         # rewards
         info: dict = {}
         sens = np.nan_to_num(sens)

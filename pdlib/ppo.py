@@ -63,9 +63,13 @@ class PPOConfig:
     """GAE lambda; 0.9 .. 0.99"""
     clip: float = 0.2
     """PPO ratio clip epsilon; 0.1 .. 0.3"""
-    lr_actor: float = 5e-4
-    """Adam step size of the actor; 1e-5 .. 1e-3 (Adam moves a weight about lr per step, so the
-    output biases need ~1.5 / lr steps to cross from one pose to another)"""
+    lr_actor: float = 1e-4
+    """Adam step size of the actor weights; 1e-5 .. 1e-3"""
+    bias_lr_mult: float = 10.0
+    """step-size multiplier for the output layer's bias (the mean pose): Adam moves a number
+    about lr per step, so at 1e-4 the pose would need ~15k steps to cross the 1.57 rad from
+    the T-pose's arms to a walk's; the weights stay at lr_actor (measured on walk: 5e-4 for
+    all parameters gave an approximate KL of 0.2-0.35 and 57 % clipped ratios)"""
     lr_critic: float = 1e-3
     """Adam step size of the critic; 1e-4 .. 3e-3"""
     max_grad_norm: float = 1.0
@@ -222,7 +226,10 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         from pdlib.amp import AMP, AMPConfig
 
         amp = AMP(list(env._refs.values()), AMPConfig(grad_penalty=cfg.amp_grad_penalty), seed=cfg.seed)
-    opt_pi = torch.optim.Adam(actor.parameters(), lr=cfg.lr_actor, foreach=True)
+    out_bias = actor.pi[-1].bias
+    others = [p for p in actor.parameters() if p is not out_bias]
+    opt_pi = torch.optim.Adam([dict(params=others), dict(params=[out_bias], lr=cfg.lr_actor * cfg.bias_lr_mult)],
+                              lr=cfg.lr_actor, foreach=True)  # fmt: skip
     opt_v = torch.optim.Adam(critic.parameters(), lr=cfg.lr_critic, foreach=True)
     st = TrainState()
     gen = torch.Generator().manual_seed(cfg.seed + 1)
@@ -331,11 +338,11 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                     stats["approx_kl"].append(kl)
                     stats["clipfrac"].append(float(((ratio - 1).abs() > cfg.clip).float().mean()))
                 if cfg.kl_target is not None:  # adaptive step size (rl_games' "adaptive" schedule)
-                    g = opt_pi.param_groups[0]
-                    if kl > 2.0 * cfg.kl_target:
-                        g["lr"] = max(g["lr"] / 1.5, 1e-5)
-                    elif kl < 0.5 * cfg.kl_target:
-                        g["lr"] = min(g["lr"] * 1.5, cfg.lr_actor)
+                    for g, top in zip(opt_pi.param_groups, (cfg.lr_actor, cfg.lr_actor * cfg.bias_lr_mult)):
+                        if kl > 2.0 * cfg.kl_target:
+                            g["lr"] = max(g["lr"] / 1.5, 1e-6)
+                        elif kl < 0.5 * cfg.kl_target:
+                            g["lr"] = min(g["lr"] * 1.5, top)
                 stats["loss_pi"].append(float(loss_pi.detach()))
                 stats["loss_v"].append(float(loss_v.detach()))
                 stats["loss_cnp"].append(float(loss_cnp.detach()))

@@ -96,9 +96,17 @@ def clip_videos(profile: str) -> list[Path]:
 # Registry
 ####################################################################################################
 
+def _metric_figures() -> dict:
+    from pdlib import metrics_figures
+
+    return metrics_figures.FIGURES
+
+
 FIGURES: dict[str, Callable[[str], list[Path]]] = {
     "fig09": fig09_morphologies,
     "clip_videos": clip_videos,
+    "fig06": lambda profile: _metric_figures()["fig06"](profile),
+    "fig07": lambda profile: _metric_figures()["fig07"](profile),
 }
 
 
