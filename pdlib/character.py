@@ -450,7 +450,7 @@ def _character_xml(morph: Morphology, prefix: str = "", pos=(0.0, 0.0, None), rg
         lines = [f'{ind}<body name="{prefix}{name}" pos="{_fmt(bpos)}">']
         if s.parent is None:
             lines.append(f'{ind}  <freejoint name="{prefix}root"/>')
-            lines.append(f'{ind}  <camera name="{prefix}track" mode="trackcom" pos="0 -2.8 0.25" xyaxes="1 0 0 0 0.1 1"/>')
+            lines.append(f'{ind}  <camera name="{prefix}track" mode="trackcom" pos="2.1 -2.1 0.35" xyaxes="0.707 0.707 0 -0.07 0.07 0.995"/>')
         if name in BALL_ORDER:
             for a in BALL_ORDER[name]:
                 lines.append(f'{ind}  <joint name="{prefix}{name}_{a}" axis="{_fmt(_AXES[a])}"/>')

@@ -210,6 +210,10 @@ def _bench_sample(args: argparse.Namespace) -> dict:
     from pdlib.dit import build_dit
 
     n, steps, cond_dim = 64, 50, 10
+    # One thread: at batch 64 the matmuls are small, and on a shared 2-core machine two threads
+    # oversubscribe (measured 25 s instead of 2.6 s while another job ran).
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
     torch.manual_seed(args.seed)
     model = build_dit("small", cond_dim=cond_dim).eval()  # timing does not depend on the weights
     diffusion = GaussianDiffusion()
@@ -219,8 +223,9 @@ def _bench_sample(args: argparse.Namespace) -> dict:
         t0 = time.perf_counter()
         diffusion.ddim_sample(model, cond, model.theta_dim, steps=steps, generator=torch.Generator().manual_seed(args.seed))
         runs.append(time.perf_counter() - t0)
+    torch.set_num_threads(threads)
     return {"target": "sample", "n": n, "ddim_steps": steps, "seconds": round(statistics.median(runs), 3),
-            "runs": [round(r, 3) for r in runs], "size": "small", "threads": torch.get_num_threads()}  # fmt: skip
+            "runs": [round(r, 3) for r in runs], "size": "small", "threads": 1}  # fmt: skip
 
 
 BENCH_TARGETS["sample"] = _bench_sample

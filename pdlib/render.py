@@ -254,3 +254,45 @@ def read_video(path: str | Path) -> np.ndarray:
 def show_video(frames: np.ndarray, fps: float = 30.0, **kw):
     """Show frames inline in a notebook (mediapy)."""
     return _ensure_ffmpeg().show_video(frames, fps=fps, **kw)
+
+
+####################################################################################################
+# Policies
+####################################################################################################
+
+
+def policy_rollout_qpos(pol, seconds: float = 4.0, seed: int = 0, **env_overrides):
+    """(sim qpos (T, 35), reference qpos (T, 35), fell) of one deterministic rollout of ``pol``."""
+    from pdlib import evaluate
+    from pdlib.env import CONTROL_HZ, ImitationEnv
+
+    cfg = evaluate.env_config_for(pol, num_envs=1, nthread=1, seed=seed, episode_seconds=seconds, **env_overrides)
+    env = ImitationEnv(cfg)
+    obs = env.reset(seed=seed)
+    sim, ref = [env.sim_state()[0][0]], [env._ref("qpos", env.start_idx)[0]]
+    fell = False
+    for _ in range(int(round(seconds * CONTROL_HZ))):
+        idx = env.start_idx + env.t_idx + 1
+        q_ref = env._ref("qpos", idx)[0].copy()
+        obs, _, term, trunc, _ = env.step(pol.actor.act(obs))
+        if term[0] or trunc[0]:
+            fell = bool(term[0])
+            break
+        sim.append(env.sim_state()[0][0])
+        ref.append(q_ref)
+    env.close()
+    return np.array(sim), np.array(ref), fell
+
+
+def policy_video(pol, seconds: float = 4.0, seed: int = 0, height: int = DEFAULT_SIZE[0],
+                 width: int = DEFAULT_SIZE[1], **env_overrides) -> np.ndarray:
+    """Frames of a policy rollout (left) beside its reference motion replayed kinematically (right)."""
+    from pdlib import character, evaluate
+
+    cfg = evaluate.env_config_for(pol, **env_overrides)
+    sim, ref, fell = policy_rollout_qpos(pol, seconds, seed, **env_overrides)
+    model = character.load_model(cfg.morph)
+    a = render_qpos(model, sim, height, width)
+    b = render_qpos(model, ref, height, width)
+    tag = " (fell)" if fell else ""
+    return side_by_side(a, b, labels=[f"simulated: {pol.meta.get('name', pol.motion)}{tag}", "reference (kinematic)"])

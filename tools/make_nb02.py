@@ -1,0 +1,184 @@
+"""Writes notebooks/02_compact_policy_training.ipynb (kept as code so the notebook is reviewable)."""
+import nbformat as nbf
+
+cells = []
+md = lambda s: cells.append(nbf.v4.new_markdown_cell(s.strip()))
+code = lambda s, **meta: cells.append(nbf.v4.new_code_cell(s.strip(), metadata=meta))
+
+md(r"""
+# 02 · Compact-policy training: imitation with PPO and the CNP prior
+
+Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et al., TOG 2025),
+§3.1 (CNP regularization), §3.2 (the compact policy) and Fig. 4.
+
+**What you will learn**
+
+* what the policy sees (the 223 numbers of AMP's observation, here + 2 for the clip's phase) and
+  what it does (28 PD targets at 30 Hz) in a real MuJoCo simulation of the DeepMimic humanoid;
+* why the paper shrinks the policy from ~770k to ~33.7k numbers and drops input normalisation:
+  the weights alone must *be* the motion, so that a diffusion model can generate them;
+* how PPO with the CNP term `lambda * ||theta - theta_cnp||^2` trains such a policy, starting from
+  the T-pose common neighbour policy;
+* how to read the training curves and watch the result.
+
+**Time on a laptop CPU:** `quick` about 2 minutes (a 2-iteration training run, short videos);
+`full` about 6 minutes (a 200k-sample run and longer videos). The policies shown at the end were
+trained beforehand with the commands printed next to them; retraining them takes 6 minutes
+(T-pose) to 90 minutes (walk) on 2 cores.
+
+*Data note:* the paper trains on LaFan1 clips; pdlib uses the 15 DeepMimic clips shipped with
+`pybullet` (LaFan1 cannot be downloaded here).
+""")
+code(r"""
+import os
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
+
+import tempfile
+import numpy as np
+import matplotlib.pyplot as plt
+import torch
+
+import pdlib
+from pdlib import character, env as E, policy as P, ppo, evaluate, render, plots
+from pdlib.config import data_dir
+
+torch.manual_seed(0)
+np.random.seed(0)
+""")
+code(r"""
+PROFILE = os.environ.get("PDLIB_PROFILE", "full")
+""", tags=["parameters"])
+md(r"""
+## 1. The environment: what the policy observes and does
+
+`pdlib.env.ImitationEnv` simulates N characters at once. Every 1/30 s the policy sends 28 PD
+targets (radians, one per hinge); MuJoCo then takes 5 physics steps of 1/150 s, all characters
+together, in C, on every core. The observation is measured in the root's *heading frame* (turned
+about the vertical so the character faces +x), so it does not change when the character walks
+elsewhere or turns.
+""")
+code(r"""
+env = E.ImitationEnv(E.EnvConfig(motion="walk", num_envs=4, nthread=1))
+obs = env.reset(seed=0)
+layout = [("root height", 0, 1), ("body positions (14 x 3)", 1, 43), ("orientations, 6D (15 x 6)", 43, 133),
+          ("linear velocities (15 x 3)", 133, 178), ("angular velocities (15 x 3)", 178, 223), ("phase sin, cos", 223, 225)]
+fig, ax = plt.subplots(figsize=(11, 2.8))
+for i, (name, a, b) in enumerate(layout):
+    ax.bar(np.arange(a, b), obs[0, a:b], color=f"C{i}", label=f"[{a}:{b}] {name}")
+ax.set_xlabel("observation index"); ax.set_ylabel("value"); ax.legend(fontsize=7, ncol=3)
+ax.set_title(f"one observation of the walk: {obs.shape[1]} numbers, all finite: {np.isfinite(obs).all()}")
+plt.show()
+print("joints (action order):", ", ".join(character.JOINT_NAMES))
+""")
+md(r"""
+## 2. Compact versus big
+
+AMP's actor has two hidden layers of 1024 and 512 units and standardises its input with running
+statistics. The paper's compact actor has 128 and 32 units and no input normalisation: then
+`theta`, one flat vector, is the whole policy.
+""")
+code(r"""
+obs_dim = env.obs_dim
+small, big = P.CompactActor(obs_dim), P.BigActor(obs_dim)
+for name, a in (("compact", small), ("big", big)):
+    print(f"{name:8s} {a.num_params():>8,d} parameters  {P.file_size_mb(a):5.2f} MB as float32   layout: "
+          + ", ".join(f"{n}{tuple(s)}" for n, s in a.layout()))
+print(f"reduction: {100 * P.reduction(small, big):.1f} %  (paper: 'by 95 % or more')")
+""")
+md(r"""
+## 3. A short training run (PPO + CNP)
+
+`pdlib.ppo.train` is one readable loop (Spinning Up style): roll out `horizon` steps of every
+character, compute GAE advantages, take clipped-PPO steps on the actor with the CNP penalty and
+regression steps on a separate critic, log, checkpoint atomically. Here we fine-tune the shipped
+T-pose CNP on the walk for a tiny budget — enough to see the machinery, not a walk.
+""")
+code(r"""
+budget = 2 * 32 * 32 if PROFILE == "quick" else 200_000
+run_dir = tempfile.mkdtemp(prefix="pdlib_nb02_")
+cfg = ppo.PPOConfig(samples=budget, num_envs=32, horizon=32)
+path = ppo.train(E.EnvConfig(motion="walk"), cfg, run_dir, cnp="base/tpose", progress=True)
+log = ppo.load_log(os.path.join(run_dir, "log.csv"))
+print(f"{path}: {len(log)} iterations, {log[-1]['samples']:.0f} samples in {log[-1]['wall_s']:.0f} s; "
+      f"distance to the CNP {log[-1]['cnp_dist']:.3f}")
+""")
+md(r"""
+## 4. The committed runs
+
+The policies in `pdlib/data/policies/base/` were trained with `pdlib train` (the command is in
+each file's metadata) and evaluated with `pdlib eval --rollouts 256`. Their logs are shipped too.
+""")
+code(r"""
+base = data_dir() / "policies" / "base"
+fig, ax = plt.subplots(1, 2, figsize=(11, 3.2))
+for logf in sorted(base.glob("*.log.csv")):
+    rows = ppo.load_log(logf)
+    t = np.array([r["wall_s"] for r in rows]) / 60
+    ax[0].plot(t, [r["mean_reward"] for r in rows], label=logf.name.split(".")[0])
+    ax[1].plot(t, [r["episode_len"] / 30 for r in rows], label=logf.name.split(".")[0])
+ax[0].set_ylabel("mean reward per step"); ax[1].set_ylabel("episode length (s)")
+for a in ax:
+    a.set_xlabel("training wall time (min, 2-core CPU)"); a.legend()
+plt.show()
+for f in sorted(base.glob("*.policy")):
+    meta = P.read_meta(f)
+    m = {k: v for k, v in meta.get("metrics", {}).items()}
+    print(f"{f.name:16s} samples {meta['samples']:>10,d}  wall {meta['wall_s'] / 60:5.1f} min  cnp {meta.get('cnp')}  metrics {m}")
+""")
+md(r"""
+## 5. Watch them
+
+Left: the simulated character driven by the policy; right: the reference clip replayed
+kinematically. (Without OpenGL, pdlib draws stick figures instead and says so.)
+""")
+code(r"""
+seconds = 1.0 if PROFILE == "quick" else 4.0
+for f in sorted(base.glob("*.policy")):
+    pol = P.load(f)
+    frames = render.policy_video(pol, seconds=seconds)
+    render.show_video(frames, fps=30, title=f.stem)
+    if PROFILE == "full":
+        print("wrote", render.write_video(pdlib.config.figures_dir() / f"policy_{f.stem}.mp4", frames))
+""")
+md(r"""
+## 6. Paper Fig. 4: compact versus big on the same clip
+
+Fig. 4 compares the compact policy with a big one trained on the same clip. It needs a big walk
+policy (`pdlib train --motion walk --arch big ...`), which is not in this commit yet; the cell
+below draws the figure when `base/walk_big.policy` exists and otherwise says so.
+""")
+code(r"""
+big_file, small_file = base / "walk_big.policy", base / "walk.policy"
+if big_file.exists() and small_file.exists():
+    res = {k: evaluate.rollouts(P.load(f), n=64 if PROFILE == "quick" else 256) for k, f in
+           (("compact", small_file), ("big", big_file))}
+    fig, ax = plt.subplots(1, 2, figsize=(8, 3))
+    ax[0].bar(list(res), [r["fall_rate"] for r in res.values()]); ax[0].set_ylabel("fall rate")
+    ax[1].bar(list(res), [r["mean_tracking_error"] for r in res.values()]); ax[1].set_ylabel("tracking error (m)")
+    plots.save_figure(fig, "fig04_compact_vs_big")
+    plt.show()
+else:
+    print("Fig. 4 not drawn: no trained big walk policy is shipped yet (see README, 'Paper figures').")
+""")
+md(r"""
+## Summary
+
+* The environment gives the policy 223 (+2) numbers and takes 28 PD targets at 30 Hz; MuJoCo
+  steps every character in C on all cores.
+* The compact actor keeps about 4 % of AMP's parameters and no input statistics, so its weights
+  alone are the motion.
+* PPO starts from the T-pose CNP and is pulled back to it by `lambda * ||theta - theta_cnp||^2`,
+  `lambda = 0.02`: this is what makes policies of nearby tasks numerically close.
+
+## Exercises
+
+1. Train the T-pose yourself (`pdlib train --motion tpose --cnp none --max-minutes 10 --out runs/tpose`)
+   and compare `pdlib eval` with the shipped one. How much does the seed change the numbers?
+2. Set `cnp_lambda=0` and fine-tune the walk from the T-pose twice with different seeds. How far
+   apart are the two thetas, compared with two runs that keep `lambda = 0.02`?
+3. Increase `PPOConfig.action_std` to 0.1. What happens to the episode length early in training, and why?
+""")
+
+nb = nbf.v4.new_notebook(cells=cells, metadata={"kernelspec": {"name": "python3", "display_name": "Python 3"}})
+nbf.write(nb, "notebooks/02_compact_policy_training.ipynb")
+print("wrote notebooks/02_compact_policy_training.ipynb")
