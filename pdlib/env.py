@@ -383,12 +383,15 @@ class ImitationEnv:
         DeepMimic puts the *sum* of the joints' squared errors inside one exponential. Starting
         from the T-pose CNP that gives almost nothing to learn from: the arms alone are 1.57 rad
         off, so ``exp(-2 * 4.9) ~ 6e-5`` whatever the legs do (measured: 360k samples of PPO on
-        walk did not move it). Here each term is the *mean over its parts* of per-part
-        exponentials, so every hinge that is right earns its share at once::
+        walk did not move it). Here each term is the *mean over its parts* of per-part kernels,
+        so every hinge that is right earns its share at once; and pose and end effectors use a
+        Laplace kernel ``exp(-k |e|)``, whose slope does not vanish far from the target (with
+        ``exp(-5 e^2)`` the T-pose arms, 1.57 rad off, got no gradient: measured, 4.8M samples
+        later the walk's pose error was still 0.23 m)::
 
-            pose = mean_j exp(-5 * (q_j - q^_j)^2)           28 hinges, radians
+            pose = mean_j exp(-2 * |q_j - q^_j|)             28 hinges, radians
             vel  = mean_j exp(-0.1 * (w_j - w^_j)^2)         28 hinges, rad/s
-            ee   = mean_e exp(-40 * |p_e - p^_e|^2)          hands and feet rel. to the root, metres
+            ee   = mean_e exp(-5 * |p_e - p^_e|)             hands and feet rel. to the root, metres
             root = exp(-10 * |root - root^|^2 - 5 * angle(root, root^)^2)
 
         The root term compares the horizontal position with the reference path and the height
@@ -397,11 +400,11 @@ class ImitationEnv:
         pos, quat, _, _ = self._split(sens)
         r_q, r_v = self._ref("qpos", idx), self._ref("qvel", idx)
         r_pos = self._ref("pos", idx) + self.origin[:, None, :]
-        pose = np.exp(-5.0 * (qpos[:, 7:] - r_q[:, 7:]) ** 2).mean(axis=1)
+        pose = np.exp(-2.0 * np.abs(qpos[:, 7:] - r_q[:, 7:])).mean(axis=1)
         vel = np.exp(-0.1 * (qvel[:, 6:] - r_v[:, 6:]) ** 2).mean(axis=1)
         ee = pos[:, self.key_idx] - pos[:, :1]
         r_ee = r_pos[:, self.key_idx] - r_pos[:, :1]
-        ee_r = np.exp(-40.0 * np.sum((ee - r_ee) ** 2, axis=2)).mean(axis=1)
+        ee_r = np.exp(-5.0 * np.linalg.norm(ee - r_ee, axis=2)).mean(axis=1)
         root_err = np.sum((pos[:, 0, :2] - r_pos[:, 0, :2]) ** 2, axis=1) \
             + (pos[:, 0, 2] - ground - self._ref("pos", idx)[:, 0, 2]) ** 2
         dq = np.abs(np.sum(quat[:, 0] * self._ref("quat", idx)[:, 0], axis=1)).clip(0, 1)

@@ -107,3 +107,21 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     if record:
         out.update(rec)
     return out
+
+
+def snapshot_curve(run_dir, n: int = 64, seconds: float = 10.0, seed: int = 0) -> list[dict]:
+    """Quality against training wall time: evaluate every ``<run>/snapshots/*.policy`` and the final one.
+
+    Returns rows ``{wall_s, samples, fall_rate, tracking_error, mean_seconds}``, by wall time.
+    """
+    from pathlib import Path
+
+    run = Path(run_dir)
+    files = sorted((run / "snapshots").glob("*.policy")) + sorted(run.glob("*.policy"))
+    rows = []
+    for f in files:
+        pol = P.load(f)
+        res = rollouts(pol, n=n, seconds=seconds, seed=seed)
+        rows.append(dict(file=f.name, wall_s=pol.meta["wall_s"], samples=pol.meta["samples"], fall_rate=res["fall_rate"],
+                         tracking_error=res["mean_tracking_error"], mean_seconds=float(res["seconds"].mean())))  # fmt: skip
+    return sorted(rows, key=lambda r: r["wall_s"])

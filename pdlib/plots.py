@@ -112,3 +112,28 @@ def metric_boxes(results: dict, metrics=("dtw", "fmd", "fall"), kinds=None, titl
         fig.suptitle(title)
     fig.tight_layout()
     return fig
+
+
+def quality_curve(rows_by_run: dict, title: str = "walk from the T-pose CNP"):
+    """Fall rate and tracking error against training wall time, one line per run.
+
+    ``rows_by_run``: ``{label: [{"wall_s", "fall_rate", "tracking_error"}, ...]}`` as returned
+    by :func:`pdlib.evaluate.snapshot_curve`.
+    """
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.4))
+    for label, rows in rows_by_run.items():
+        t = [r["wall_s"] / 60 for r in rows]
+        ax[0].plot(t, [r["tracking_error"] for r in rows], "o-", label=label)
+        ax[1].plot(t, [r["fall_rate"] for r in rows], "o-", label=label)
+    ax[0].axhline(0.10, color="0.5", ls="--", lw=1, label="target 0.10 m")
+    ax[1].axhline(0.10, color="0.5", ls="--", lw=1, label="target 10 %")
+    ax[0].set_ylabel("tracking error (m)")
+    ax[1].set_ylabel("fall rate (10-s rollouts)")
+    for a in ax:
+        a.set_xlabel("training wall time (min)")
+        a.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,40 @@
+import json
+
+import numpy as np
+
+from pdlib import cli, evaluate
+from pdlib import policy as P
+from pdlib.env import EnvConfig, ImitationEnv
+
+
+def test_shipped_tpose_holds_and_fails_on_walk():
+    pol = P.load(P.resolve("base/tpose"), expect={"motion": "tpose"})
+    still = evaluate.rollouts(pol, n=8, seconds=2.0, seed=0)
+    assert still["fall_rate"] == 0.0 and still["mean_tracking_error"] < 0.05
+    walk = evaluate.rollouts(pol, n=8, seconds=2.0, seed=0, motion="walk")  # the naive baseline
+    assert walk["mean_tracking_error"] > 3 * still["mean_tracking_error"]
+    assert walk["seconds"].mean() < still["seconds"].mean()
+
+
+def test_rollouts_are_seeded_and_record_trajectories():
+    pol = P.load(P.resolve("base/tpose"))
+    a = evaluate.rollouts(pol, n=4, seconds=0.5, seed=3, record=True)
+    b = evaluate.rollouts(pol, n=4, seconds=0.5, seed=3)
+    assert np.array_equal(a["tracking_error"], b["tracking_error"])
+    assert len(a["sim_pos"]) == 4 and a["sim_pos"][0].shape == (15, 15, 3)
+    c = evaluate.rollouts(pol, n=4, seconds=0.5, seed=4)
+    assert not np.array_equal(a["tracking_error"], c["tracking_error"])  # init noise differs
+
+
+def test_eval_cli_json(capsys):
+    assert cli.main(["eval", "base/tpose", "--rollouts", "4", "--seconds", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["rollouts"] == 4 and 0.0 <= out["fall_rate"] <= 1.0 and out["tracking_error"] >= 0
+
+
+def test_diverged_simulation_counts_as_a_fall():
+    env = ImitationEnv(EnvConfig(motion="tpose", num_envs=2, nthread=1))
+    env.reset(seed=0)
+    env._state[1, 1 + 35 + 6] = 1e12  # an absurd joint velocity: MuJoCo resets that data
+    _, rew, term, _, info = env.step(np.zeros((2, 28)))
+    assert term[1] and not term[0] and rew[1] == 0.0
