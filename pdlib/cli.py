@@ -287,17 +287,25 @@ def _add_train(sub) -> None:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from pdlib import evaluate, policy
 
     pol = policy.load(policy.resolve(args.file))
     over = {}
     if args.morph:
         over["morph"] = args.morph
-    res = evaluate.rollouts(pol, n=args.rollouts, seconds=args.seconds, seed=args.seed, progress=not args.json, **over)
-    summary = dict(policy=str(args.file), motion=pol.motion, rollouts=res["n"], seconds=args.seconds,
+    if args.motion:
+        over["motion"] = args.motion
+    res = evaluate.rollouts(pol, n=args.rollouts, seconds=args.seconds, seed=args.seed, progress=not args.json,
+                            motion_metrics=not args.no_motion_metrics, **over)  # fmt: skip
+    summary = dict(policy=str(args.file), motion=over.get("motion", pol.motion), rollouts=res["n"], seconds=args.seconds,
                    fall_rate=res["fall_rate"], fall_rate_defined=res["fall_rate_defined"],
                    tracking_error=round(res["mean_tracking_error"], 5),
                    mean_seconds_survived=round(float(res["seconds"].mean()), 3), wall_s=round(res["wall_s"], 2))  # fmt: skip
+    if "dtw_mean" in res:
+        summary.update(dtw_mean=round(res["dtw_mean"], 5), dtw_std=round(res["dtw_std"], 5),
+                       dtw_median=round(float(np.nanmedian(res["dtw"])), 5), fmd=round(res["fmd"], 4))
     if args.save:  # keep the numbers with the policy (its metadata "metrics", rewritten atomically)
         pol.meta.setdefault("metrics", {})[f"eval_{args.rollouts}x{args.seconds:g}s_seed{args.seed}"] = summary
         policy.save(policy.resolve(args.file), pol.actor, pol.meta)
@@ -312,8 +320,10 @@ def _add_eval(sub) -> None:
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--morph", default=None, help="run on another body (the naive default-policy baseline)")
+    p.add_argument("--motion", default=None, help="score against another clip (e.g. a standing policy on walk)")
     p.add_argument("--json", action="store_true", help="print one JSON line")
     p.add_argument("--save", action="store_true", help="store the result in the policy file's metadata")
+    p.add_argument("--no-motion-metrics", action="store_true", help="skip DTW and FMD (faster)")
     p.set_defaults(func=_cmd_eval)
 
 

@@ -44,13 +44,21 @@ def env_config_for(pol: P.Policy, **overrides) -> EnvConfig:
 
 
 def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, batch: int = 256,
-             record: bool = False, progress: bool = False, init_noise: float = 0.02, **env_overrides) -> dict:
+             record: bool = False, progress: bool = False, init_noise: float = 0.02, motion_metrics: bool = False,
+             **env_overrides) -> dict:
     """Run ``n`` evaluation rollouts; returns per-rollout arrays and summary numbers.
 
     Keys: ``fell`` (n,) bool, ``seconds`` (n,) time survived, ``tracking_error`` (n,) metres,
     ``fall_rate``, ``fall_rate_defined``, ``mean_tracking_error``, ``wall_s``; with ``record``,
     ``sim_pos``/``sim_quat``/``ref_pos``/``ref_quat`` lists of (T_i, 15, 3|4) body trajectories.
+
+    With ``motion_metrics`` also ``dtw`` (n,) metres and ``fmd`` (paper Sec. 4): each rollout's
+    cube point cloud (the frames it survived) against the reference over the whole ``seconds``
+    from the same start -- already retargeted to the body and aligned with the start, since the
+    character starts on it -- and FMD between all rollouts' windows and the reference's.
     """
+    if motion_metrics:
+        record = True
     if n < 1:
         raise ValueError(f"rollouts must be >= 1, got {n}")
     t0 = time.perf_counter()
@@ -68,6 +76,8 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
                              **env_overrides)  # fmt: skip
         env = ImitationEnv(cfg)
         obs = env.reset(seed=seed + b0)
+        starts, origins = env.start_idx.copy(), env.origin.copy()
+        ref_tables = list(env._ref_of_env)
         alive = np.ones(nb, bool)
         esum, ecount = np.zeros(nb), np.zeros(nb)
         traj = {k: [] for k in rec}
@@ -93,6 +103,12 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
                 arr = np.stack(traj[k], axis=1)  # (nb, T, 15, d)
                 for i in range(nb):
                     rec[k].append(arr[i, : int(ecount[i])])
+            # the reference over the whole episode, not just what the character survived
+            for i in range(nb):
+                j = starts[i] + 1 + np.arange(steps)
+                j = np.minimum(j, len(ref_tables[i].pos) - 1)
+                rec["ref_pos"][b0 + i] = ref_tables[i].pos[j] + origins[i]
+                rec["ref_quat"][b0 + i] = ref_tables[i].quat[j]
         env.close()
         if bar is not None:
             bar.update(nb)
@@ -106,7 +122,28 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     )  # fmt: skip
     if record:
         out.update(rec)
+    if motion_metrics:
+        out.update(_motion_metrics(pol, rec, env_overrides))
     return out
+
+
+def _motion_metrics(pol: P.Policy, rec: dict, env_overrides: dict) -> dict:
+    """DTW per rollout and the pooled FMD, from recorded body trajectories."""
+    from pdlib import fmd as F
+    from pdlib import metrics as Mx
+
+    cfg = env_config_for(pol, **env_overrides)
+    centres = M.cube_centres(cfg.morph)
+    keep = [i for i, p in enumerate(rec["sim_pos"]) if len(p) >= 2]
+    sims = [M.point_cloud_from_poses(rec["sim_pos"][i], rec["sim_quat"][i], centres) for i in keep]
+    refs = [M.point_cloud_from_poses(rec["ref_pos"][i], rec["ref_quat"][i], centres) for i in keep]
+    dtw = np.full(len(rec["sim_pos"]), np.nan)
+    dtw[keep] = Mx.dtw_distance_batch(sims, refs)
+    enc = F.load_encoder()
+    long_sims = [s for s in sims if len(s) >= enc.cfg.window]
+    fmd_value = float(F.fmd(long_sims, F.clip_cloud(M.load_clip(cfg.motion), cfg.morph), enc)) \
+        if long_sims and cfg.motion != "tpose" else float("nan")
+    return dict(dtw=dtw, dtw_mean=float(np.nanmean(dtw)), dtw_std=float(np.nanstd(dtw)), fmd=fmd_value)
 
 
 def snapshot_curve(run_dir, n: int = 64, seconds: float = 10.0, seed: int = 0) -> list[dict]:

@@ -30,6 +30,17 @@ def test_eval_cli_json(capsys):
     assert cli.main(["eval", "base/tpose", "--rollouts", "4", "--seconds", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["rollouts"] == 4 and 0.0 <= out["fall_rate"] <= 1.0 and out["tracking_error"] >= 0
+    assert out["dtw_mean"] >= 0 and "fmd" in out
+
+
+def test_standing_policy_scores_worse_dtw_on_walk_than_the_walk_policy():
+    """Issue 5: a policy that only holds a pose is far from the walk; the trained walk is near."""
+    walk = evaluate.rollouts(P.load(P.resolve("base/walk")), n=4, seconds=2.0, motion_metrics=True)
+    still = evaluate.rollouts(P.load(P.resolve("base/tpose")), n=4, seconds=2.0, motion_metrics=True, motion="walk")
+    assert np.nanmedian(still["dtw"]) > 5 * np.nanmedian(walk["dtw"])
+    assert np.isfinite(walk["fmd"])
+    # the standing character usually falls before one 34-frame FMD window: then FMD is undefined
+    assert not np.isfinite(still["fmd"]) or walk["fmd"] < still["fmd"]
 
 
 def test_diverged_simulation_counts_as_a_fall():
