@@ -114,7 +114,7 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
             bar.update(nb)
     if bar is not None:
         bar.close()
-    defined = pol.motion not in M.FLOOR_MOTIONS
+    defined = env_overrides.get("motion", pol.motion) not in M.FLOOR_MOTIONS
     out = dict(
         n=n, seconds_per_rollout=seconds, fell=fell, seconds=alive_s, tracking_error=err,
         fall_rate=float(fell.mean()) if defined else 0.0, fall_rate_defined=defined,

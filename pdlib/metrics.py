@@ -380,3 +380,27 @@ def summarise(results: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, 
 def as_rollouts(pcs: Sequence[np.ndarray], fell=None) -> dict:
     """``{"pc": pcs, "fell": fell}`` for :func:`compare_policies` (``fell`` default: none fell)."""
     return {"pc": list(pcs), "fell": np.zeros(len(pcs)) if fell is None else np.asarray(fell)}
+
+
+####################################################################################################
+# Falling rate (paper Sec. 4)
+####################################################################################################
+
+
+def fall_rate(policy, n: int = 1024, seconds: float = 10.0, seed: int = 0, **env_overrides) -> dict:
+    """Falling rate over ``n`` seeded rollouts of ``seconds`` each (Won and Lee 2019; paper Sec. 4).
+
+    A fall is what ends an episode early in :class:`pdlib.env.ImitationEnv`: a forbidden body
+    touches the ground (any but the feet; hands too are allowed for cartwheel, crawl, roll,
+    getups, backflip) or the root drops 0.5 m below the reference. For motions that lie on the
+    floor (crawl, roll, getups) the rate is reported as 0 with ``defined=False``, as in the paper.
+    ``policy``: a :class:`pdlib.policy.Policy`, a file or a shipped name. Returns
+    ``{"fall_rate", "defined", "falls", "n", "wall_s"}``.
+    """
+    from pdlib import evaluate
+    from pdlib import policy as P
+
+    pol = policy if isinstance(policy, P.Policy) else P.load(P.resolve(policy))
+    res = evaluate.rollouts(pol, n=n, seconds=seconds, seed=seed, **env_overrides)
+    return dict(fall_rate=res["fall_rate"], defined=res["fall_rate_defined"], falls=int(res["fell"].sum()), n=n,
+                wall_s=res["wall_s"])  # fmt: skip
