@@ -127,6 +127,9 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     return out
 
 
+FMD_STRIDE = 17  # frames between the simulated windows pooled for FMD (window K = 34)
+
+
 def _motion_metrics(pol: P.Policy, rec: dict, env_overrides: dict) -> dict:
     """DTW per rollout and the pooled FMD, from recorded body trajectories."""
     from pdlib import fmd as F
@@ -141,8 +144,13 @@ def _motion_metrics(pol: P.Policy, rec: dict, env_overrides: dict) -> dict:
     dtw[keep] = Mx.dtw_distance_batch(sims, refs)
     enc = F.load_encoder()
     long_sims = [s for s in sims if len(s) >= enc.cfg.window]
-    fmd_value = float(F.fmd(long_sims, F.clip_cloud(M.load_clip(cfg.motion), cfg.morph), enc)) \
-        if long_sims and cfg.motion != "tpose" else float("nan")
+    # pooled windows of all rollouts: every window would be ~50 KB x 270 per 10-s rollout (13 GB
+    # for 1024 rollouts), so simulated windows are taken every FMD_STRIDE frames (half-overlapping)
+    if long_sims and cfg.motion != "tpose":
+        ref_cloud = F.clip_cloud(M.load_clip(cfg.motion), cfg.morph)
+        fmd_value = float(F.frechet_distance(*enc.stats(long_sims, FMD_STRIDE), *enc.stats(ref_cloud, 1)))
+    else:
+        fmd_value = float("nan")
     return dict(dtw=dtw, dtw_mean=float(np.nanmean(dtw)), dtw_std=float(np.nanstd(dtw)), fmd=fmd_value)
 
 
