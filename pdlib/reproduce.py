@@ -92,6 +92,25 @@ def clip_videos(profile: str) -> list[Path]:
     return paths
 
 
+def policy_videos(profile: str) -> list[Path]:
+    """``figures/walk_policies_A_D.mp4``: the shipped walk on A, its fine-tune to D (CNP = walk on
+    A), and the walk-on-A policy run unchanged on D (the naive baseline of paper Fig. 10)."""
+    from pdlib import character, render
+    from pdlib import policy as P
+
+    seconds = 4.0 if profile == "full" else 1.0
+    walk, walk_d = P.load(P.resolve("base/walk")), P.load(P.resolve("base/walk_D"))
+    runs = [(walk, "A", "walk on A (policy)"), (walk_d, "D", "D: fine-tuned, CNP = walk on A"),
+            (walk, "D", "D: the walk-on-A policy as is")]  # fmt: skip
+    videos, labels = [], []
+    for pol, morph, text in runs:
+        sim, _, fell = render.policy_rollout_qpos(pol, seconds, seed=0, morph=morph)
+        videos.append(render.render_qpos(character.load_model(morph), sim))
+        labels.append(text + (" - fell" if fell else ""))
+    frames = render.side_by_side(*videos, labels=labels)
+    return [render.write_video(figures_dir() / "walk_policies_A_D.mp4", frames, fps=30)]
+
+
 ####################################################################################################
 # Registry
 ####################################################################################################
@@ -107,6 +126,7 @@ FIGURES: dict[str, Callable[[str], list[Path]]] = {
     "clip_videos": clip_videos,
     "fig06": lambda profile: _metric_figures()["fig06"](profile),
     "fig07": lambda profile: _metric_figures()["fig07"](profile),
+    "policy_videos": policy_videos,
 }
 
 
