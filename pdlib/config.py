@@ -7,6 +7,7 @@ profile (the reproduction). Choose with the environment variable ``PDLIB_PROFILE
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -42,3 +43,23 @@ def figures_dir() -> Path:
 def data_dir() -> Path:
     """Data shipped inside the package (policies, encoder weights)."""
     return Path(__file__).resolve().parent / "data"
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path):
+    """Write a file atomically: ``with atomic_path(p) as tmp: <write tmp>``.
+
+    ``tmp`` is a hidden file in the same folder with the same suffix (so writers that pick a
+    format from the name still work); on success it replaces ``path`` with ``os.replace``, on
+    an exception it is removed and ``path`` is left as it was. A kill mid-write never leaves a
+    half-written ``path``: what was already trained or rendered is not lost.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()

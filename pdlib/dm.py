@@ -16,7 +16,6 @@ from __future__ import annotations
 import copy
 import json
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -224,15 +223,11 @@ class PolicyDiffusion:
 
     def save(self, path, optimizer: torch.optim.Optimizer | None = None) -> Path:
         """Write a checkpoint atomically: a temporary file in the same folder, then ``os.replace``."""
+        from pdlib.config import atomic_path
+
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-        try:
+        with atomic_path(path) as tmp:
             torch.save(self.state(optimizer), tmp)
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
         return path
 
     @classmethod

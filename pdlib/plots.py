@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pdlib.config import figures_dir
+from pdlib.config import atomic_path, figures_dir
 
 
 def save_figure(fig, name: str, dpi: int = 150) -> Path:
@@ -23,7 +23,8 @@ def save_figure(fig, name: str, dpi: int = 150) -> Path:
     if not name.endswith(".png"):
         name += ".png"
     path = figures_dir() / name
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
     return path
 
 

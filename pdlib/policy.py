@@ -205,14 +205,13 @@ def save(path: str | Path, actor: MLPActor, meta: dict | None = None) -> Path:
         arrays=[[k, int(v.size)] for k, v in arrays.items()], sha256=hashlib.sha256(blob).hexdigest(),
     )  # fmt: skip
     js = json.dumps(header, sort_keys=True, default=_json_default).encode()
+    from pdlib.config import atomic_path
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
         f.write(MAGIC + struct.pack("<IQ", VERSION, len(js)) + js + blob)
         f.flush()
         os.fsync(f.fileno())
-    os.replace(tmp, path)
     return path
 
 

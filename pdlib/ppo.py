@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +35,7 @@ import torch
 from torch import nn
 
 from pdlib import policy as P
+from pdlib.config import atomic_path
 from pdlib.env import EnvConfig, ImitationEnv
 
 ####################################################################################################
@@ -174,18 +174,15 @@ class TrainState:
 
 
 def _atomic_torch_save(obj, path: Path):
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def _write_log(path: Path, rows: list[dict]):
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", newline="") as f:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
         w.writeheader()
         w.writerows(rows)
-    os.replace(tmp, path)
 
 
 def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Path | None = None,

@@ -232,11 +232,11 @@ def write_video(path: str | Path, frames: np.ndarray, fps: float = 30.0) -> Path
         raise ValueError(f"frames must have shape (T, H, W, 3) with T > 0, got {frames.shape}")
     # H.264 wants even sizes
     H, W = frames.shape[1] - frames.shape[1] % 2, frames.shape[2] - frames.shape[2] % 2
+    from pdlib.config import atomic_path
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    mediapy.write_video(tmp, frames[:, :H, :W], fps=fps)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        mediapy.write_video(tmp, frames[:, :H, :W], fps=fps)
     return path
 
 
