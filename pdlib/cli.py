@@ -256,7 +256,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         cnp = "base/tpose"
     env_cfg = env.EnvConfig(motion=args.motion, morph=args.morph, terrain=args.terrain, reward=args.reward)
     cfg = ppo.PPOConfig(samples=parse_samples(args.samples), seed=args.seed, arch=args.arch,
-                        num_envs=args.num_envs, cnp_lambda=args.cnp_lambda if cnp else 0.0,
+                        num_envs=args.num_envs, cnp_lambda=args.cnp_lambda if cnp else 0.0, cnp_recentre=args.cnp_recentre,
                         max_wall_s=60.0 * args.max_minutes if args.max_minutes else float("inf"),
                         snapshot_every_s=60.0 * args.snapshot_minutes)  # fmt: skip
     out = ppo.train(env_cfg, cfg, args.out, cnp=cnp, resume=not args.restart, progress=not args.no_progress,
@@ -272,6 +272,8 @@ def _add_train(sub) -> None:
     p.add_argument("--terrain", default="flat", help="'flat' or 'SCALE,DEPTH[,SEED]'")
     p.add_argument("--cnp", default="tpose", help="CNP policy file or shipped name ('tpose' = base/tpose; 'none')")
     p.add_argument("--cnp-lambda", type=float, default=0.02, help="CNP weight (paper: 0.02)")
+    p.add_argument("--cnp-recentre", default="auto", choices=["auto", "always", "never"],
+                   help="shift the CNP's output bias to the clip's mean pose (auto: if the CNP's motion differs)")
     p.add_argument("--samples", default="20M", help="environment steps, e.g. 500k, 20M")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--arch", default="compact", choices=["compact", "big"])
@@ -327,6 +329,35 @@ def _add_eval(sub) -> None:
     p.set_defaults(func=_cmd_eval)
 
 
+def _cmd_curve(args: argparse.Namespace) -> int:
+    from pdlib import evaluate
+
+    from pdlib.config import atomic_path
+
+    rows = evaluate.snapshot_curve(args.run, n=args.rollouts, seconds=args.seconds, seed=args.seed)
+    for r in rows:
+        print(json.dumps(r))
+    if args.into:
+        into = Path(args.into)
+        data = json.loads(into.read_text()) if into.is_file() else {}
+        data[args.label or Path(args.run).name] = rows
+        with atomic_path(into) as tmp:
+            Path(tmp).write_text(json.dumps(data, indent=1) + "\n")
+        print(f"wrote {into} [{args.label or Path(args.run).name}]")
+    return 0
+
+
+def _add_curve(sub) -> None:
+    p = sub.add_parser("curve", help="quality against wall time: evaluate a run's snapshots (JSON lines)")
+    p.add_argument("run", help="run folder of `pdlib train` (its snapshots/ and final policy)")
+    p.add_argument("--rollouts", type=int, default=64, help="rollouts per snapshot")
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--into", default=None, help="add the rows to this curves JSON ({label: rows})")
+    p.add_argument("--label", default=None, help="the rows' label in --into (default: the run folder's name)")
+    p.set_defaults(func=_cmd_curve)
+
+
 def _bench_sim(args: argparse.Namespace) -> dict:
     from pdlib import bench
 
@@ -340,7 +371,7 @@ BENCH_TARGETS["sim"] = _bench_sim
 # entry point
 ####################################################################################################
 
-COMMANDS = [_add_info, _add_reproduce, _add_train, _add_eval, _add_bench, _add_dm]
+COMMANDS = [_add_info, _add_reproduce, _add_train, _add_eval, _add_curve, _add_bench, _add_dm]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -163,6 +163,8 @@ def snapshot_curve(run_dir, n: int = 64, seconds: float = 10.0, seed: int = 0) -
 
     run = Path(run_dir)
     files = sorted((run / "snapshots").glob("*.policy")) + sorted(run.glob("*.policy"))
+    if not files:
+        raise FileNotFoundError(f"no policy files in {run} or {run / 'snapshots'}: is it a `pdlib train --out` folder?")
     rows = []
     for f in files:
         pol = P.load(f)

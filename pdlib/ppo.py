@@ -79,6 +79,12 @@ class PPOConfig:
     (measured: with 0.1 rad of noise even the exact T-pose targets fall within 1.3 s)"""
     cnp_lambda: float = 0.02
     """weight of lambda * ||theta - theta_cnp||^2 (paper Sec. 3.1: 0.02; 0 = no CNP term)"""
+    cnp_recentre: str = "auto"
+    """shift the CNP's 28 output biases so its mean action over the new clip's reference states
+    is the clip's mean pose, and anchor the CNP term there ("auto": only when the CNP was
+    trained on another motion; "always"; "never"). Measured on walk from the T-pose CNP:
+    without it the shoulders stayed at the T-pose (bias moved 0.03 of 1.3 rad in 8 min, also
+    with lambda = 0) and 98-100 % of rollouts fell after 21 min"""
     arch: str = "compact"
     """actor size: "compact" (128-32, paper) or "big" (1024-512 with input norm, AMP)"""
     critic_hidden: tuple = (256, 128)
@@ -130,6 +136,18 @@ def gae(rew: np.ndarray, value: np.ndarray, next_value: np.ndarray, done: np.nda
         last = delta + gamma * lam * nonterminal * last
         adv[t] = last
     return adv, adv + value
+
+
+def recentre_output(actor: P.MLPActor, env: ImitationEnv, seed: int = 0) -> torch.Tensor:
+    """Shift ``actor``'s output bias so its mean action over ``env``'s reference start states
+    (one reset: a random clip frame per character) equals the clip's mean pose. Only the last
+    28 numbers of theta change; returns the shift (radians)."""
+    obs = torch.as_tensor(env.reset(seed=seed), dtype=torch.float32)
+    ref = env._refs[env.morphs[0]]
+    with torch.no_grad():
+        shift = torch.as_tensor(ref.qpos[:, 7:].mean(0), dtype=torch.float32) - actor(obs).mean(0)
+        actor.pi[-1].bias.add_(shift)
+    return shift
 
 
 def cnp_penalty(actor: P.MLPActor, theta_cnp: torch.Tensor | None, lam: float) -> torch.Tensor:
@@ -211,7 +229,9 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             raise ValueError(f"CNP {cnp} has {pol.actor.num_params()} parameters for obs {pol.actor.obs_dim}; "
                              f"this run needs {actor.num_params()} for obs {obs_dim} (same arch and reward)")  # fmt: skip
         actor.set_theta(pol.theta)
-        theta_cnp = torch.as_tensor(pol.theta)
+        if cfg.cnp_recentre == "always" or (cfg.cnp_recentre == "auto" and pol.motion != env_cfg.motion):
+            recentre_output(actor, env)
+        theta_cnp = actor.theta_tensor().detach().clone()
         cnp_meta = pol.meta.get("name", Path(str(cnp)).stem)
     else:  # from scratch: the output bias starts at the clip's mean pose, the rest is random
         with torch.no_grad():

@@ -93,13 +93,14 @@ def clip_videos(profile: str) -> list[Path]:
 
 
 def policy_videos(profile: str) -> list[Path]:
-    """``figures/walk_policies_A_D.mp4``: the shipped walk on A, its fine-tune to D (CNP = walk on
-    A), and the walk-on-A policy run unchanged on D (the naive baseline of paper Fig. 10)."""
+    """``figures/walk_policies_A_D.mp4``: the walk on A trained from scratch (``base/walk_scratch``),
+    its fine-tune to D (CNP = that walk), and the walk-on-A policy run unchanged on D (the naive
+    baseline of paper Fig. 10)."""
     from pdlib import character, render
     from pdlib import policy as P
 
     seconds = 4.0 if profile == "full" else 1.0
-    walk, walk_d = P.load(P.resolve("base/walk")), P.load(P.resolve("base/walk_D"))
+    walk, walk_d = P.load(P.resolve("base/walk_scratch")), P.load(P.resolve("base/walk_D"))
     runs = [(walk, "A", "walk on A (policy)"), (walk_d, "D", "D: fine-tuned, CNP = walk on A"),
             (walk, "D", "D: the walk-on-A policy as is")]  # fmt: skip
     videos, labels = [], []
@@ -109,6 +110,101 @@ def policy_videos(profile: str) -> list[Path]:
         labels.append(text + (" - fell" if fell else ""))
     frames = render.side_by_side(*videos, labels=labels)
     return [render.write_video(figures_dir() / "walk_policies_A_D.mp4", frames, fps=30)]
+
+
+####################################################################################################
+# Training: quality against wall time, and Fig. 4 (compact vs big)
+####################################################################################################
+
+CURVES_FILE = "walk.curves.json"
+"""curves of the walk runs, ``{label: rows of pdlib.evaluate.snapshot_curve}``, made by
+``pdlib curve runs/<run> --into pdlib/data/policies/base/walk.curves.json --label <label>``"""
+
+
+def load_curves(name: str = CURVES_FILE) -> dict:
+    import json
+
+    from pdlib import policy as P
+
+    return json.loads((P.shipped_policies_dir() / "base" / name).read_text())
+
+
+def training_curves(profile: str) -> list[Path]:
+    """``figures/walk_quality_vs_wall.png``: fall rate and tracking error of the walk runs'
+    snapshots (64 rollouts of 10 s each) against training wall time on the 2-core machine."""
+    import matplotlib.pyplot as plt
+
+    from pdlib import plots
+
+    fig = plots.quality_curve(load_curves(), title="walk on A: quality against training wall time (2 cores)")
+    path = plots.save_figure(fig, "walk_quality_vs_wall")
+    plt.close(fig)
+    return [path]
+
+
+def _eval_line(pol) -> str:
+    ev = next(iter(pol.meta.get("metrics", {}).values()), None)
+    mins = pol.meta["wall_s"] / 60
+    txt = f"{pol.actor.num_params():,} numbers, {mins:.0f} min, {pol.meta['samples'] / 1e6:.1f}M samples"
+    if ev:
+        txt += f"\n{100 * ev['fall_rate']:.1f} % falls, {100 * ev['tracking_error']:.1f} cm error ({ev['rollouts']} rollouts)"
+    return txt
+
+
+def fig04_compact_vs_big(profile: str) -> list[Path]:
+    """Paper Fig. 4: the compact policy (128-32, ~34k numbers) and the big one (1024-512 with
+    input standardisation, ~770k) trained on the same clip (walk on A, tracking reward, from
+    scratch), filmed from the same start frame: ``figures/fig04_compact_vs_big.png`` (a film
+    strip and the quality curves) and ``figures/fig04_compact_vs_big.mp4``."""
+    import matplotlib.pyplot as plt
+
+    from pdlib import character, plots, render
+    from pdlib import policy as P
+
+    seconds = 4.0 if profile == "full" else 1.0
+    model = character.load_model("A")
+    pols = {"compact": P.load(P.resolve("base/walk_scratch")), "big": P.load(P.resolve("base/walk_big"))}
+    videos, labels, ref = [], [], None
+    for key, pol in pols.items():
+        sim, ref_q, fell = render.policy_rollout_qpos(pol, seconds, seed=0)
+        ref = ref_q if ref is None or len(ref_q) > len(ref) else ref
+        videos.append(render.render_qpos(model, sim))
+        labels.append(f"{key}: {pol.actor.num_params():,} numbers" + (" - fell" if fell else ""))
+    n = min(len(v) for v in videos)
+    videos = [render.render_qpos(model, ref[:n])] + [v[:n] for v in videos]
+    labels = ["reference (kinematic)"] + labels
+    paths = [render.write_video(figures_dir() / "fig04_compact_vs_big.mp4", render.side_by_side(*videos, labels=labels), fps=30)]
+
+    k = 5
+    idx = np.linspace(0, n - 1, k).astype(int)
+    fig = plt.figure(figsize=(2.0 * k + 4.5, 7.2))
+    gs = fig.add_gridspec(3, k + 2, width_ratios=[1] * k + [0.15, 2.2])
+    rows = [("reference", None)] + list(pols.items())
+    for r, ((key, pol), vid) in enumerate(zip(rows, videos)):
+        for c, i in enumerate(idx):
+            ax = fig.add_subplot(gs[r, c])
+            ax.imshow(vid[i])
+            ax.set_xticks([]), ax.set_yticks([])
+            if r == 0:
+                ax.set_title(f"t = {i / 30:.1f} s", fontsize=9)
+            if c == 0:
+                ax.set_ylabel(key if pol is None else f"{key}\n{_eval_line(pol)}", fontsize=8)
+    curves = load_curves()
+    ax_e = fig.add_subplot(gs[0:2, k + 1])
+    ax_f = fig.add_subplot(gs[2, k + 1])
+    for label, rows_ in curves.items():
+        if "from scratch" not in label or "AMP" in label:
+            continue
+        t = [x["wall_s"] / 60 for x in rows_]
+        ax_e.plot(t, [x["tracking_error"] for x in rows_], "o-", label=label)
+        ax_f.plot(t, [x["fall_rate"] for x in rows_], "o-", label=label)
+    ax_e.set_ylabel("tracking error (m)"), ax_f.set_ylabel("fall rate"), ax_f.set_xlabel("training wall time (min)")
+    ax_e.legend(fontsize=7)
+    red = P.reduction(pols["compact"].actor, pols["big"].actor)
+    fig.suptitle(f"Compact vs big policy on the walk clip (cf. paper Fig. 4): {100 * red:.1f} % fewer numbers", fontsize=11)
+    paths.insert(0, plots.save_figure(fig, "fig04_compact_vs_big"))
+    plt.close(fig)
+    return paths
 
 
 ####################################################################################################
@@ -127,6 +223,8 @@ FIGURES: dict[str, Callable[[str], list[Path]]] = {
     "fig06": lambda profile: _metric_figures()["fig06"](profile),
     "fig07": lambda profile: _metric_figures()["fig07"](profile),
     "policy_videos": policy_videos,
+    "training_curves": training_curves,
+    "fig04": fig04_compact_vs_big,
 }
 
 

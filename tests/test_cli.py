@@ -23,3 +23,25 @@ def test_reproduce_quick_writes_figures(figdir):
 def test_reproduce_unknown_figure(capsys):
     assert cli.main(["reproduce", "--only", "fig99"]) == 2
     assert "unknown figure" in capsys.readouterr().err
+
+
+def test_curve_cli_evaluates_snapshots_into_a_curves_file(tmp_path, capsys):
+    import json
+
+    from pdlib import ppo
+    from pdlib.env import EnvConfig
+
+    cfg = ppo.PPOConfig(samples=3 * 8 * 16, num_envs=8, horizon=16, epochs=1, minibatch=64, snapshot_every_s=1e-9)
+    ppo.train(EnvConfig(motion="tpose", episode_seconds=1.0), cfg, tmp_path / "run", progress=False)
+    into = tmp_path / "curves.json"
+    into.write_text(json.dumps({"earlier run": []}))
+    args = ["curve", str(tmp_path / "run"), "--rollouts", "2", "--seconds", "0.5", "--into", str(into), "--label", "tiny"]
+    assert cli.main(args) == 0
+    data = json.loads(into.read_text())
+    assert set(data) == {"earlier run", "tiny"}  # added, nothing else lost
+    rows = data["tiny"]
+    assert len(rows) >= 2 and rows[-1]["file"] == "tpose.policy"  # snapshots (named by second), then the final
+    assert rows[-1]["samples"] == max(r["samples"] for r in rows) == 3 * 8 * 16
+    assert [r["wall_s"] for r in rows] == sorted(r["wall_s"] for r in rows)
+    assert all(0.0 <= r["fall_rate"] <= 1.0 and r["tracking_error"] >= 0.0 for r in rows)
+    assert cli.main(["curve", str(tmp_path / "missing")]) == 2

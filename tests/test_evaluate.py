@@ -16,6 +16,26 @@ def test_shipped_tpose_holds_and_fails_on_walk():
     assert walk["seconds"].mean() < still["seconds"].mean()
 
 
+SHIPPED_FROM_TPOSE = ("walk", "run", "dance_a", "cartwheel")
+
+
+def test_shipped_policy_set_descends_from_the_tpose_cnp():
+    """The starting policy-set (issue 3): the T-pose CNP and, from it, four motions on A, each
+    with its log and a 256-rollout evaluation in its metadata; each stays upright for 2 s."""
+    base = P.shipped_policies_dir() / "base"
+    tpose = P.load(base / "tpose.policy")
+    assert tpose.meta["cnp"] is None and tpose.motion == "tpose"
+    for name in SHIPPED_FROM_TPOSE:
+        pol = P.load(base / f"{name}.policy", expect={"motion": name})
+        assert pol.meta["cnp"] == "tpose" and pol.meta["cnp_lambda"] == 0.02
+        assert pol.meta["morphology"] == tpose.meta["morphology"]  # character A
+        assert (base / f"{name}.log.csv").is_file()
+        ev = pol.meta["metrics"]["eval_256x10s_seed0"]
+        assert ev["rollouts"] == 256 and 0.0 <= ev["fall_rate"] <= 1.0
+        # the CNP term kept theta near the T-pose (re-centred output bias aside)
+        assert np.linalg.norm(pol.theta[:-28] - tpose.theta[:-28]) < np.linalg.norm(tpose.theta[:-28])
+
+
 def test_rollouts_are_seeded_and_record_trajectories():
     pol = P.load(P.resolve("base/tpose"))
     a = evaluate.rollouts(pol, n=4, seconds=0.5, seed=3, record=True)

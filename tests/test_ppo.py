@@ -53,6 +53,38 @@ def test_cnp_gradient_closed_form():
         assert float(loss) == pytest.approx(lam * float(((actor.theta_tensor() - theta_cnp) ** 2).sum()), rel=1e-5)
 
 
+def test_recentre_output_moves_only_the_output_bias_to_the_mean_pose():
+    from pdlib.env import ImitationEnv
+
+    env = ImitationEnv(EnvConfig(motion="walk", num_envs=8, nthread=1))
+    actor = P.CompactActor(env.obs_dim)
+    before = actor.get_theta()
+    ppo.recentre_output(actor, env, seed=3)
+    after = actor.get_theta()
+    assert np.array_equal(before[:-28], after[:-28]) and not np.allclose(before[-28:], after[-28:])
+    obs = torch.as_tensor(env.reset(seed=3), dtype=torch.float32)
+    with torch.no_grad():
+        mean_action = actor(obs).mean(0).numpy()
+    mean_pose = env._refs[env.morphs[0]].qpos[:, 7:].mean(0)
+    assert np.allclose(mean_action, mean_pose, atol=1e-5)
+    env.close()
+
+
+def test_cnp_recentre_auto_only_for_another_motion(tmp_path):
+    """From a CNP of another motion the actor and the CNP anchor start re-centred; from one of
+    the same motion (a caricature fine-tune) theta starts exactly at the file's theta."""
+    env_cfg = EnvConfig(motion="walk", episode_seconds=1.0)
+    first = ppo.train(EnvConfig(motion="tpose", episode_seconds=1.0), tiny_cfg(samples=8 * 16), tmp_path / "tp", progress=False)
+    for cnp, same in ((first, False), (None, True)):
+        if cnp is None:  # a walk CNP for a walk run
+            cnp = ppo.train(env_cfg, tiny_cfg(samples=8 * 16), tmp_path / "w0", progress=False)
+        out = ppo.train(env_cfg, tiny_cfg(samples=8 * 16, lr_actor=0.0, bias_lr_mult=0.0), tmp_path / f"ft{same}",
+                        cnp=cnp, progress=False)  # fmt: skip
+        start, theta_cnp = P.load(out).theta, P.load(cnp).theta
+        assert np.array_equal(start[:-28], theta_cnp[:-28])
+        assert np.array_equal(start[-28:], theta_cnp[-28:]) == same
+
+
 def tiny_cfg(**kw):
     return ppo.PPOConfig(**{**dict(samples=2 * 8 * 16, num_envs=8, horizon=16, epochs=2, minibatch=64), **kw})
 

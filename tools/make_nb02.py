@@ -143,22 +143,24 @@ for f in sorted(base.glob("*.policy")):
 md(r"""
 ## 6. Paper Fig. 4: compact versus big on the same clip
 
-Fig. 4 compares the compact policy with a big one trained on the same clip. It needs a big walk
-policy (`pdlib train --motion walk --arch big ...`), which is not in this commit yet; the cell
-below draws the figure when `base/walk_big.policy` exists and otherwise says so.
+The paper's claim: the compact network reaches the same visual quality as one of AMP/ASE's size.
+`base/walk_scratch` (compact) and `base/walk_big` (1024-512 with input standardisation) were trained on
+the same clip with the same reward, from scratch, for the same wall time on the 2-core machine:
+
+    pdlib train --motion walk --cnp none --max-minutes 25 --snapshot-minutes 5 --out runs/walk_scratch --name walk_scratch
+    pdlib train --motion walk --cnp none --arch big --max-minutes 25 --snapshot-minutes 5 --out runs/walk_big --name walk_big
+
+`pdlib.reproduce.fig04_compact_vs_big` films both from the same start frame beside the reference
+and plots their quality against wall time (64 rollouts per snapshot, `pdlib curve`).
 """)
 code(r"""
-big_file, small_file = base / "walk_big.policy", base / "walk.policy"
-if big_file.exists() and small_file.exists():
-    res = {k: evaluate.rollouts(P.load(f), n=64 if PROFILE == "quick" else 256) for k, f in
-           (("compact", small_file), ("big", big_file))}
-    fig, ax = plt.subplots(1, 2, figsize=(8, 3))
-    ax[0].bar(list(res), [r["fall_rate"] for r in res.values()]); ax[0].set_ylabel("fall rate")
-    ax[1].bar(list(res), [r["mean_tracking_error"] for r in res.values()]); ax[1].set_ylabel("tracking error (m)")
-    plots.save_figure(fig, "fig04_compact_vs_big")
-    plt.show()
-else:
-    print("Fig. 4 not drawn: no trained big walk policy is shipped yet (see README, 'Paper figures').")
+from pdlib import reproduce
+
+paths = reproduce.fig04_compact_vs_big(PROFILE)
+print("wrote", *paths, sep="\n  ")
+from IPython.display import Image, display
+display(Image(filename=str(paths[0])))
+render.show_video(render.read_video(paths[1]), fps=30, title="reference | compact | big")
 """)
 md(r"""
 ## Summary
