@@ -30,7 +30,7 @@ def sim(num_envs: int = 128, control_steps: int = 60, repeats: int = 3, seed: in
     env = ImitationEnv(EnvConfig(motion=motion, num_envs=num_envs, seed=seed))
     actor = CompactActor(env.obs_dim)
     with torch.no_grad():
-        actor.pi[-1].bias.copy_(torch.as_tensor(env._refs[env.morphs[0]].qpos[:, 7:].mean(0), dtype=torch.float32))
+        actor.pi[-1].bias.copy_(torch.as_tensor(env.mean_pose(), dtype=torch.float32))
     sub = env.cfg.substeps
 
     pool = rollout.Rollout(nthread=env.cfg.nthread)

@@ -88,6 +88,21 @@ class EnvConfig:
 ####################################################################################################
 
 
+def wrap_angle(x: np.ndarray) -> np.ndarray:
+    """Angles to [-pi, pi): a hinge turned by 2 pi is the same configuration."""
+    return (np.asarray(x) + np.pi) % (2 * np.pi) - np.pi
+
+
+def mean_pose(joints: np.ndarray) -> np.ndarray:
+    """(28,) mean hinge angles of a clip's (T, 28) joints, on the branch of its first frame.
+
+    The circular mean, so that a hinge that winds a full turn per cycle (dance_a's right
+    shoulder: its Euler chain passes near the singularity) does not average to tens of radians;
+    for the other hinges it is within a few mrad of the plain mean."""
+    c = np.angle(np.exp(1j * joints).mean(0))
+    return c + 2 * np.pi * np.round((joints[0] - c) / (2 * np.pi))
+
+
 def quat_to_mat(q: np.ndarray) -> np.ndarray:
     """(..., 4) wxyz -> (..., 3, 3) rotation matrices."""
     w, x, y, z = np.moveaxis(q, -1, 0)
@@ -279,6 +294,7 @@ class ImitationEnv:
         self._out_sens = np.zeros((N, cfg.substeps, m0.nsensordata))
         self._ctrl = np.zeros((N, cfg.substeps, m0.nu))  # zero-order hold over the substeps
         self._ref_of_env = [self._refs[m] for m in self.morphs]
+        self._mean_pose = {m: mean_pose(r.qpos[:, 7:]) for m, r in self._refs.items()}
         self._same_ref = len(self._refs) == 1
         self.rng = np.random.default_rng(cfg.seed)
         self.start_idx = np.zeros(N, dtype=np.int64)
@@ -299,6 +315,11 @@ class ImitationEnv:
     def close(self):
         self._pool.close() if hasattr(self._pool, "close") else None
 
+    def mean_pose(self, env_id: int = 0) -> np.ndarray:
+        """(28,) the clip's mean hinge angles on ``env_id``'s body (see :func:`mean_pose`):
+        where a policy trained from scratch starts its output bias."""
+        return self._mean_pose[self.morphs[env_id]]
+
     def _ref(self, name: str, idx: np.ndarray) -> np.ndarray:
         """Reference table ``name`` at per-env grid indices (N,) -> (N, ...)."""
         if self._same_ref:
@@ -318,6 +339,10 @@ class ImitationEnv:
         self.start_idx[ids], self.t_idx[ids] = starts, 0
         qpos = np.stack([self._ref_of_env[e].qpos[s] for e, s in zip(ids, starts)])
         qvel = np.stack([self._ref_of_env[e].qvel[s] for e, s in zip(ids, starts)])
+        # a reference that winds (2 pi per cycle) starts within half a turn of the mean pose:
+        # the same physical state, and PD targets near the mean pose can reach it
+        mp = np.stack([self._mean_pose[self.morphs[e]] for e in ids])
+        qpos[:, 7:] -= 2 * np.pi * np.round((qpos[:, 7:] - mp) / (2 * np.pi))
         if self.cfg.init_noise > 0:
             qpos[:, 7:] += self.cfg.init_noise * self.rng.standard_normal(qpos[:, 7:].shape)
             qvel[:, 6:] += 10 * self.cfg.init_noise * self.rng.standard_normal(qvel[:, 6:].shape)
@@ -389,7 +414,7 @@ class ImitationEnv:
         ``exp(-5 e^2)`` the T-pose arms, 1.57 rad off, got no gradient: measured, 4.8M samples
         later the walk's pose error was still 0.23 m)::
 
-            pose = mean_j exp(-2 * |q_j - q^_j|)             28 hinges, radians
+            pose = mean_j exp(-2 * |wrap(q_j - q^_j)|)       28 hinges, radians, wrapped to [-pi, pi)
             vel  = mean_j exp(-0.1 * (w_j - w^_j)^2)         28 hinges, rad/s
             ee   = mean_e exp(-5 * |p_e - p^_e|)             hands and feet rel. to the root, metres
             root = exp(-10 * |root - root^|^2 - 5 * angle(root, root^)^2)
@@ -400,7 +425,7 @@ class ImitationEnv:
         pos, quat, _, _ = self._split(sens)
         r_q, r_v = self._ref("qpos", idx), self._ref("qvel", idx)
         r_pos = self._ref("pos", idx) + self.origin[:, None, :]
-        pose = np.exp(-2.0 * np.abs(qpos[:, 7:] - r_q[:, 7:])).mean(axis=1)
+        pose = np.exp(-2.0 * np.abs(wrap_angle(qpos[:, 7:] - r_q[:, 7:]))).mean(axis=1)
         vel = np.exp(-0.1 * (qvel[:, 6:] - r_v[:, 6:]) ** 2).mean(axis=1)
         ee = pos[:, self.key_idx] - pos[:, :1]
         r_ee = r_pos[:, self.key_idx] - r_pos[:, :1]

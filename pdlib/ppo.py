@@ -79,6 +79,13 @@ class PPOConfig:
     (measured: with 0.1 rad of noise even the exact T-pose targets fall within 1.3 s)"""
     cnp_lambda: float = 0.02
     """weight of lambda * ||theta - theta_cnp||^2 (paper Sec. 3.1: 0.02; 0 = no CNP term)"""
+    cnp_decoupled: bool = True
+    """apply the CNP term's gradient 2 lambda (theta - theta_cnp) as its own plain step of size
+    lr (AdamW's decoupling, Loshchilov & Hutter 2019) instead of adding it to the loss that Adam
+    normalises. Through Adam, the penalty's steady gradient wins every parameter whose PPO
+    gradient is noise, and each such parameter is pulled back a full lr per step whatever
+    lambda is (measured on walk from the T-pose CNP, lambda 0.02: 58 % falls at 30 and at 45
+    min, a plateau; lambda 0 at 10 min: see README)"""
     cnp_recentre: str = "auto"
     """shift the CNP's 28 output biases so its mean action over the new clip's reference states
     is the clip's mean pose, and anchor the CNP term there ("auto": only when the CNP was
@@ -143,11 +150,22 @@ def recentre_output(actor: P.MLPActor, env: ImitationEnv, seed: int = 0) -> torc
     (one reset: a random clip frame per character) equals the clip's mean pose. Only the last
     28 numbers of theta change; returns the shift (radians)."""
     obs = torch.as_tensor(env.reset(seed=seed), dtype=torch.float32)
-    ref = env._refs[env.morphs[0]]
     with torch.no_grad():
-        shift = torch.as_tensor(ref.qpos[:, 7:].mean(0), dtype=torch.float32) - actor(obs).mean(0)
+        shift = torch.as_tensor(env.mean_pose(), dtype=torch.float32) - actor(obs).mean(0)
         actor.pi[-1].bias.add_(shift)
     return shift
+
+
+def cnp_step(actor: P.MLPActor, theta_cnp: torch.Tensor, lam: float, opt: torch.optim.Optimizer) -> None:
+    """The decoupled CNP step: theta <- theta - lr * 2 lambda (theta - theta_cnp), each tensor
+    with its own parameter group's lr (the gradient of :func:`cnp_penalty`, outside Adam)."""
+    with torch.no_grad():
+        lr_of = {id(p): g["lr"] for g in opt.param_groups for p in g["params"]}
+        i = 0
+        for p in actor.parameters():  # theta's order (MLPActor.theta_tensor)
+            n = p.numel()
+            p.sub_(lr_of[id(p)] * 2.0 * lam * (p - theta_cnp[i : i + n].view_as(p)))
+            i += n
 
 
 def cnp_penalty(actor: P.MLPActor, theta_cnp: torch.Tensor | None, lam: float) -> torch.Tensor:
@@ -235,8 +253,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         cnp_meta = pol.meta.get("name", Path(str(cnp)).stem)
     else:  # from scratch: the output bias starts at the clip's mean pose, the rest is random
         with torch.no_grad():
-            ref = env._refs[env.morphs[0]]
-            actor.pi[-1].bias.copy_(torch.as_tensor(ref.qpos[:, 7:].mean(0), dtype=torch.float32))
+            actor.pi[-1].bias.copy_(torch.as_tensor(env.mean_pose(), dtype=torch.float32))
     critic = Critic(obs_dim, cfg.critic_hidden)
     amp = None
     if env_cfg.reward == "amp":
@@ -341,9 +358,11 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                 loss_pi = -torch.min(ratio * a_mb, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * a_mb).mean()
                 loss_cnp = cnp_penalty(actor, theta_cnp, cfg.cnp_lambda)  # Eq. (CNP)
                 opt_pi.zero_grad()
-                (loss_pi + loss_cnp).backward()
+                (loss_pi if cfg.cnp_decoupled else loss_pi + loss_cnp).backward()
                 nn.utils.clip_grad_norm_(actor.parameters(), cfg.max_grad_norm)
                 opt_pi.step()
+                if cfg.cnp_decoupled and theta_cnp is not None:
+                    cnp_step(actor, theta_cnp, cfg.cnp_lambda, opt_pi)
                 loss_v = ((critic(b_obs[mb]) - b_ret[mb]) ** 2).mean()
                 opt_v.zero_grad()
                 loss_v.backward()

@@ -114,3 +114,30 @@ def test_vector_env_api():
     obs, rew, term, trunc, info = venv.step(np.zeros((2, 28)))
     assert rew.shape == (2,) and term.dtype == bool
     assert C.NUM_DOF == 28
+
+
+def test_winding_reference_starts_near_the_mean_pose_and_rewards_wrap():
+    """dance_a's right shoulder winds a full turn per cycle (Euler chain near its singularity):
+    its mean pose is a circular mean, start states lie within half a turn of it, and the pose
+    reward does not change when a hinge is turned by 2 pi (the same configuration)."""
+    from pdlib.env import mean_pose, wrap_angle
+
+    assert np.allclose(wrap_angle([np.pi, -np.pi, 3 * np.pi + 0.1, 0.2]), [-np.pi, -np.pi, -np.pi + 0.1, 0.2])
+    walk = ImitationEnv(EnvConfig(motion="walk", num_envs=2, nthread=1))
+    q = walk._refs[walk.morphs[0]].qpos[:, 7:]
+    assert np.abs(walk.mean_pose() - q.mean(0)).max() < 0.02  # no winding: about the plain mean
+    walk.close()
+    env = ImitationEnv(EnvConfig(motion="dance_a", num_envs=64, nthread=1))
+    q = env._refs[env.morphs[0]].qpos[:, 7:]
+    assert np.ptp(q, axis=0).max() > 4 * np.pi  # the reference winds over the episode
+    assert np.allclose(mean_pose(q + 2 * np.pi), env.mean_pose() + 2 * np.pi)
+    env.reset(seed=0)
+    start = env._state[:, 8:36]  # time, then qpos: root (7), then the 28 hinges
+    assert np.abs(start - env.mean_pose()).max() <= np.pi + 1e-9
+    sens, idx = env._last_sens, env.start_idx
+    qvel = env._state[:, 36:]
+    r0 = env.tracking_reward(sens, env._state[:, 1:36], qvel, idx, np.zeros(64))
+    turned = env._state[:, 1:36].copy()
+    turned[:, 7 + 6] += 2 * np.pi  # right_shoulder_x a full turn
+    assert np.allclose(env.tracking_reward(sens, turned, qvel, idx, np.zeros(64)), r0)
+    env.close()

@@ -53,6 +53,21 @@ def test_cnp_gradient_closed_form():
         assert float(loss) == pytest.approx(lam * float(((actor.theta_tensor() - theta_cnp) ** 2).sum()), rel=1e-5)
 
 
+def test_decoupled_cnp_step_is_the_penalty_gradient_times_each_groups_lr():
+    actor = P.CompactActor(223)
+    theta_cnp = torch.as_tensor(actor.get_theta()) + 0.1 * torch.randn(actor.num_params())
+    bias = actor.pi[-1].bias
+    opt = torch.optim.Adam([dict(params=[p for p in actor.parameters() if p is not bias]), dict(params=[bias], lr=1e-2)], lr=1e-3)
+    before = actor.theta_tensor().detach().clone()
+    actor.zero_grad()
+    ppo.cnp_penalty(actor, theta_cnp, 0.02).backward()
+    grad = torch.cat([p.grad.reshape(-1) for p in actor.parameters()])
+    ppo.cnp_step(actor, theta_cnp, 0.02, opt)
+    lr = torch.full_like(before, 1e-3)
+    lr[-28:] = 1e-2  # the output bias is theta's last 28 numbers
+    assert torch.allclose(actor.theta_tensor().detach(), before - lr * grad, atol=1e-7)
+
+
 def test_recentre_output_moves_only_the_output_bias_to_the_mean_pose():
     from pdlib.env import ImitationEnv
 
@@ -65,7 +80,7 @@ def test_recentre_output_moves_only_the_output_bias_to_the_mean_pose():
     obs = torch.as_tensor(env.reset(seed=3), dtype=torch.float32)
     with torch.no_grad():
         mean_action = actor(obs).mean(0).numpy()
-    mean_pose = env._refs[env.morphs[0]].qpos[:, 7:].mean(0)
+    mean_pose = env.mean_pose()
     assert np.allclose(mean_action, mean_pose, atol=1e-5)
     env.close()
 
@@ -100,8 +115,10 @@ def test_two_iteration_smoke(tmp_path):
     pol2 = P.load(path2)
     assert pol2.meta["cnp"] == "tpose" and pol2.meta["cnp_lambda"] == 0.02
     log2 = ppo.load_log(tmp_path / "walk" / "log.csv")
-    d = np.linalg.norm(pol2.theta - pol.theta)
-    assert 0 < d and log2[-1]["cnp_dist"] == pytest.approx(d, rel=1e-3)
+    # the anchor is the CNP with its output bias re-centred on the walk (another motion), so
+    # theta's distance to the anchor is at least that of the other 33,952 numbers
+    d = np.linalg.norm(pol2.theta[:-28] - pol.theta[:-28])
+    assert 0 < d <= log2[-1]["cnp_dist"] * (1 + 1e-4)
 
 
 def test_killed_run_resumes_without_losing_iterations(tmp_path):
