@@ -123,18 +123,21 @@ def quality_curve(rows_by_run: dict, title: str = "walk from the T-pose CNP"):
     """
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.4))
+    legend_rows = (len(rows_by_run) + 2) // 2
+    height = 3.2 + 0.2 * legend_rows
+    fig, ax = plt.subplots(1, 2, figsize=(11, height))
     for label, rows in rows_by_run.items():
         t = [r["wall_s"] / 60 for r in rows]
         ax[0].plot(t, [r["tracking_error"] for r in rows], "o-", label=label)
-        ax[1].plot(t, [r["fall_rate"] for r in rows], "o-", label=label)
-    ax[0].axhline(0.10, color="0.5", ls="--", lw=1, label="target 0.10 m")
-    ax[1].axhline(0.10, color="0.5", ls="--", lw=1, label="target 10 %")
+        ax[1].plot(t, [r["fall_rate"] for r in rows], "o-")
+    ax[0].axhline(0.10, color="0.5", ls="--", lw=1, label="target: 0.10 m, 10 % falls")
+    ax[1].axhline(0.10, color="0.5", ls="--", lw=1)
     ax[0].set_ylabel("tracking error (m)")
     ax[1].set_ylabel("fall rate (10-s rollouts)")
     for a in ax:
         a.set_xlabel("training wall time (min)")
-        a.legend(fontsize=8)
+    # one legend under both panels, so no curve is hidden behind it
+    fig.legend(loc="lower center", ncol=2, fontsize=8, frameon=False)
+    fig.subplots_adjust(bottom=(0.6 + 0.2 * legend_rows) / height, top=1 - 0.45 / height, wspace=0.25)
     fig.suptitle(title)
-    fig.tight_layout()
     return fig

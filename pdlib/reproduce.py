@@ -177,18 +177,22 @@ def fig04_compact_vs_big(profile: str) -> list[Path]:
 
     k = 5
     idx = np.linspace(0, n - 1, k).astype(int)
-    fig = plt.figure(figsize=(2.0 * k + 4.5, 7.2))
-    gs = fig.add_gridspec(3, k + 2, width_ratios=[1] * k + [0.15, 2.2])
+    H, W = videos[0].shape[1:3]
+    crop = (slice(int(0.12 * H), int(0.95 * H)), slice(int(0.28 * W), int(0.72 * W)))  # the tracked character
+    fig = plt.figure(figsize=(1.55 * k + 5.0, 7.4))
+    gs = fig.add_gridspec(3, k + 2, width_ratios=[1] * k + [0.5, 3.2], wspace=0.05, hspace=0.12)
     rows = [("reference", None)] + list(pols.items())
     for r, ((key, pol), vid) in enumerate(zip(rows, videos)):
         for c, i in enumerate(idx):
             ax = fig.add_subplot(gs[r, c])
-            ax.imshow(vid[i])
+            ax.imshow(vid[i][crop])
             ax.set_xticks([]), ax.set_yticks([])
             if r == 0:
                 ax.set_title(f"t = {i / 30:.1f} s", fontsize=9)
             if c == 0:
-                ax.set_ylabel(key if pol is None else f"{key}\n{_eval_line(pol)}", fontsize=8)
+                ax.set_ylabel(key if pol is None else f"{key} ({pol.actor.num_params():,})", fontsize=9)
+    caption = "   |   ".join(f"{key}: {_eval_line(pol)}".replace("\n", ", ") for key, pol in pols.items())
+    fig.text(0.5, 0.015, caption, ha="center", fontsize=8)
     curves = load_curves()
     ax_e = fig.add_subplot(gs[0:2, k + 1])
     ax_f = fig.add_subplot(gs[2, k + 1])
@@ -201,7 +205,8 @@ def fig04_compact_vs_big(profile: str) -> list[Path]:
     ax_e.set_ylabel("tracking error (m)"), ax_f.set_ylabel("fall rate"), ax_f.set_xlabel("training wall time (min)")
     ax_e.legend(fontsize=7)
     red = P.reduction(pols["compact"].actor, pols["big"].actor)
-    fig.suptitle(f"Compact vs big policy on the walk clip (cf. paper Fig. 4): {100 * red:.1f} % fewer numbers", fontsize=11)
+    fig.suptitle(f"Compact vs big policy on the walk clip, same start frame (cf. paper Fig. 4): {100 * red:.1f} % fewer numbers",
+                 fontsize=11)  # fmt: skip
     paths.insert(0, plots.save_figure(fig, "fig04_compact_vs_big"))
     plt.close(fig)
     return paths
