@@ -16,7 +16,7 @@ def test_shipped_tpose_holds_and_fails_on_walk():
     assert walk["seconds"].mean() < still["seconds"].mean()
 
 
-SHIPPED_FROM_TPOSE = ("walk", "run", "dance_a", "cartwheel")
+SHIPPED_FROM_TPOSE = ("walk", "run")  # dance_a and cartwheel: not yet good enough to ship (README)
 
 
 def test_shipped_policy_set_descends_from_the_tpose_cnp():

@@ -23,8 +23,8 @@ Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et 
 
 **Time on a laptop CPU:** `quick` about 2 minutes (a 2-iteration training run, short videos);
 `full` about 6 minutes (a 200k-sample run and longer videos). The policies shown at the end were
-trained beforehand with the commands printed next to them; retraining them takes 6 minutes
-(T-pose) to 90 minutes (walk) on 2 cores.
+trained beforehand with the commands in their metadata; retraining them takes 12 minutes
+(T-pose) to 30 minutes (walk) on 2 cores.
 
 *Data note:* the paper trains on LaFan1 clips; pdlib uses the 15 DeepMimic clips shipped with
 `pybullet` (LaFan1 cannot be downloaded here).
@@ -170,7 +170,11 @@ md(r"""
 * The compact actor keeps about 4 % of AMP's parameters and no input statistics, so its weights
   alone are the motion.
 * PPO starts from the T-pose CNP and is pulled back to it by `lambda * ||theta - theta_cnp||^2`,
-  `lambda = 0.02`: this is what makes policies of nearby tasks numerically close.
+  `lambda = 0.02`: this is what makes policies of nearby tasks numerically close. pdlib applies
+  the term's gradient as a plain step beside Adam's (inside Adam's loss the walk plateaued at
+  58 % falls) and first moves the CNP's output bias to the new clip's mean pose (otherwise the
+  arms keep the T-pose); both measured in the README's curves.
+* Compact and big reach the same quality on the walk (Fig. 4), the big one sooner.
 
 ## Exercises
 
