@@ -257,6 +257,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     env_cfg = env.EnvConfig(motion=args.motion, morph=args.morph, terrain=args.terrain, reward=args.reward)
     cfg = ppo.PPOConfig(samples=parse_samples(args.samples), seed=args.seed, arch=args.arch,
                         num_envs=args.num_envs, cnp_lambda=args.cnp_lambda if cnp else 0.0, cnp_recentre=args.cnp_recentre,
+                        cnp_decoupled=not args.cnp_in_adam,
                         max_wall_s=60.0 * args.max_minutes if args.max_minutes else float("inf"),
                         snapshot_every_s=60.0 * args.snapshot_minutes)  # fmt: skip
     out = ppo.train(env_cfg, cfg, args.out, cnp=cnp, resume=not args.restart, progress=not args.no_progress,
@@ -274,6 +275,8 @@ def _add_train(sub) -> None:
     p.add_argument("--cnp-lambda", type=float, default=0.02, help="CNP weight (paper: 0.02)")
     p.add_argument("--cnp-recentre", default="auto", choices=["auto", "always", "never"],
                    help="shift the CNP's output bias to the clip's mean pose (auto: if the CNP's motion differs)")
+    p.add_argument("--cnp-in-adam", action="store_true",
+                   help="add the CNP term to Adam's loss instead of a decoupled step (measured: worse, see README)")
     p.add_argument("--samples", default="20M", help="environment steps, e.g. 500k, 20M")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--arch", default="compact", choices=["compact", "big"])
@@ -331,7 +334,6 @@ def _add_eval(sub) -> None:
 
 def _cmd_curve(args: argparse.Namespace) -> int:
     from pdlib import evaluate
-
     from pdlib.config import atomic_path
 
     rows = evaluate.snapshot_curve(args.run, n=args.rollouts, seconds=args.seconds, seed=args.seed)
@@ -340,10 +342,11 @@ def _cmd_curve(args: argparse.Namespace) -> int:
     if args.into:
         into = Path(args.into)
         data = json.loads(into.read_text()) if into.is_file() else {}
-        data[args.label or Path(args.run).name] = rows
+        label = args.label or Path(args.run).name
+        data[label] = rows
         with atomic_path(into) as tmp:
             Path(tmp).write_text(json.dumps(data, indent=1) + "\n")
-        print(f"wrote {into} [{args.label or Path(args.run).name}]")
+        print(f"wrote {into} [{label}]")
     return 0
 
 

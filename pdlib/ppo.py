@@ -401,12 +401,14 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             bar.update(T * N)
             bar.set_postfix(rew=row["mean_reward"], ep_len=row["episode_len"], refresh=False)
         if st.iteration % cfg.checkpoint_every == 0 or st.samples >= cfg.samples or st.wall_s >= cfg.max_wall_s:
-            _write_log(log_path, st.log)
+            # the checkpoint first: it holds the log too, so a kill between the two writes leaves
+            # log.csv one row behind (rewritten on resume), never ahead of what resumes
             _atomic_torch_save(dict(actor=actor.state_dict(), critic=critic.state_dict(), opt_pi=opt_pi.state_dict(),
                                     opt_v=opt_v.state_dict(), state=dataclasses.asdict(st), theta_cnp=theta_cnp,
                                     amp=amp.state_dict() if amp is not None else None,
                                     env_rng_seed=int(env.rng.integers(2**62)),
                                     gen_seed=int(torch.randint(2**62, (1,), generator=gen))), ckpt_path)  # fmt: skip
+            _write_log(log_path, st.log)
             _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
         if cfg.snapshot_every_s > 0 and st.wall_s >= cfg.snapshot_every_s * (len(list((out / "snapshots").glob("*.policy"))) + 1):
             (out / "snapshots").mkdir(exist_ok=True)

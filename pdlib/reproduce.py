@@ -164,10 +164,9 @@ def fig04_compact_vs_big(profile: str) -> list[Path]:
     seconds = 4.0 if profile == "full" else 1.0
     model = character.load_model("A")
     pols = {"compact": P.load(P.resolve("base/walk_scratch")), "big": P.load(P.resolve("base/walk_big"))}
-    videos, labels, ref = [], [], None
-    for key, pol in pols.items():
-        sim, ref_q, fell = render.policy_rollout_qpos(pol, seconds, seed=0)
-        ref = ref_q if ref is None or len(ref_q) > len(ref) else ref
+    videos, labels = [], []
+    for key, pol in pols.items():  # the same seed: the same start frame, so the same reference
+        sim, ref, fell = render.policy_rollout_qpos(pol, seconds, seed=0)
         videos.append(render.render_qpos(model, sim))
         labels.append(f"{key}: {pol.actor.num_params():,} numbers" + (" - fell" if fell else ""))
     n = min(len(v) for v in videos)

@@ -45,3 +45,11 @@ def test_curve_cli_evaluates_snapshots_into_a_curves_file(tmp_path, capsys):
     assert [r["wall_s"] for r in rows] == sorted(r["wall_s"] for r in rows)
     assert all(0.0 <= r["fall_rate"] <= 1.0 and r["tracking_error"] >= 0.0 for r in rows)
     assert cli.main(["curve", str(tmp_path / "missing")]) == 2
+
+
+def test_train_flags_choose_how_the_cnp_term_is_applied():
+    p = cli.build_parser()
+    a = p.parse_args(["train", "--out", "x"])
+    assert a.cnp_recentre == "auto" and a.cnp_in_adam is False  # decoupled step by default
+    a = p.parse_args(["train", "--out", "x", "--cnp-in-adam", "--cnp-recentre", "never"])
+    assert a.cnp_in_adam and a.cnp_recentre == "never"
