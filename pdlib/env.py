@@ -23,7 +23,8 @@ Action: 28 PD targets, radians, one per hinge (``character.JOINT_NAMES``).
 Episodes start at a random frame of the clip (reference state initialisation), end early when a
 body other than the feet touches the ground (hands allowed for motions that need them; for the
 floor motions crawl, roll and getups no contact ends an episode) or when the root falls more than
-``fall_height`` below the reference, and are truncated at ``episode_seconds``.
+``fall_height`` below the reference (and, if ``max_root_drift`` is set, when the root strays that
+far from the reference path), and are truncated at ``episode_seconds``.
 """
 
 from __future__ import annotations
@@ -70,6 +71,11 @@ class EnvConfig:
     """metres below the reference root height at which an episode ends"""
     early_termination: bool = True
     """end an episode on a forbidden ground contact or a fall"""
+    max_root_drift: float | None = None
+    """metres of horizontal distance between the root and the reference root beyond which an
+    episode also ends (a training curriculum, DeepMimic-style tracking termination: a policy that
+    crouches in place while the clip travels is cut off). ``None``: off, as in evaluation, where
+    only a fall ends a rollout early"""
     init_noise: float = 0.0
     """std of Gaussian noise added to the start pose's hinge angles (radians) and, times 10,
     to its joint velocities (rad/s); evaluation uses it so seeded rollouts differ"""
@@ -470,6 +476,11 @@ class ImitationEnv:
                 fell |= contact.max(axis=1) > 0.5
             height = np.nan_to_num(qpos[:, 2], nan=-1e9) - ground  # root above the ground under it
             fell |= height < self._ref("pos", idx)[:, 0, 2] - self.cfg.fall_height
+            if self.cfg.max_root_drift is not None:
+                r_xy = self._ref("pos", idx)[:, 0, :2] + self.origin[:, :2]
+                drift = np.linalg.norm(np.nan_to_num(qpos[:, :2]) - r_xy, axis=1)
+                info["drifted"] = drift > self.cfg.max_root_drift
+                fell |= info["drifted"]
         ref_len = np.array([len(r.qpos) for r in self._ref_of_env])
         truncated = ~fell & ((self.t_idx >= self.episode_steps) | (idx >= ref_len - 1))
         done = fell | truncated

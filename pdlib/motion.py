@@ -76,6 +76,57 @@ def _quat_to_hinges(q_wxyz: np.ndarray, order: str) -> np.ndarray:
     return np.unwrap(ang, axis=0)
 
 
+UNWIND_SMOOTHNESS = 0.1
+"""weight of the frame-to-frame smoothness term in :func:`unwind_hinges` (radians^2 of
+orientation error per radian^2 of hinge step)"""
+
+
+def unwind_hinges(ang: np.ndarray, q_wxyz: np.ndarray, order: str, mu: float = UNWIND_SMOOTHNESS) -> np.ndarray:
+    """(T, 3) hinge angles of one cycle of a ball joint, re-fitted so that they do not wind.
+
+    Near the middle hinge's singularity (gimbal lock) the exact Euler angles of a cyclic clip can
+    gain whole turns over a cycle (dance_a's right shoulder: x -1 turn, y +1 turn). A policy sees
+    body orientations, not turn counts, so it cannot follow a reference that drifts by 2 pi every
+    cycle. This fits angles to the same orientations by least squares,
+
+        sum_t |log(R(a_t)^T R_t)|^2 + mu * sum_t |a_{t+1} - a_t|^2    (cyclic: a_T = a_0)
+
+    starting from the exact angles minus a linear ramp of their winding. The orientation error of
+    the result is reported by :func:`hinge_orientation_error` (dance_a: 1.5 deg mean, 24 deg at
+    worst; no step between frames above 0.93 rad, against 0.54 for the exact angles).
+    """
+    from scipy.optimize import least_squares
+    from scipy.sparse import lil_matrix
+    from scipy.spatial.transform import Rotation
+
+    T = len(ang)
+    target = Rotation.from_quat(q_wxyz[:, [1, 2, 3, 0]])
+    turns = 2 * np.pi * np.round((ang[-1] - ang[0]) / (2 * np.pi))
+    closure = ang[-1] - ang[0] - turns  # the file's own mismatch between last and first frame
+
+    def residuals(x):
+        a = x.reshape(T, 3)
+        err = (Rotation.from_euler(order.upper(), a).inv() * target).as_rotvec()
+        step = np.diff(np.vstack([a, a[:1] + closure]), axis=0)
+        return np.concatenate([err.ravel(), np.sqrt(mu) * step.ravel()])
+
+    sparsity = lil_matrix((6 * T, 3 * T), dtype=int)
+    for t in range(T):
+        sparsity[3 * t : 3 * t + 3, 3 * t : 3 * t + 3] = 1
+        for u in (t, (t + 1) % T):
+            sparsity[3 * T + 3 * t : 3 * T + 3 * t + 3, 3 * u : 3 * u + 3] = 1
+    x0 = ang - turns * np.linspace(0.0, 1.0, T)[:, None]
+    return least_squares(residuals, x0.ravel(), jac_sparsity=sparsity).x.reshape(T, 3)
+
+
+def hinge_orientation_error(ang: np.ndarray, q_wxyz: np.ndarray, order: str) -> np.ndarray:
+    """(T,) angle in radians between the rotation of hinge angles ``ang`` and quaternions ``q``."""
+    from scipy.spatial.transform import Rotation
+
+    rot = Rotation.from_euler(order.upper(), ang)
+    return (rot.inv() * Rotation.from_quat(q_wxyz[:, [1, 2, 3, 0]])).magnitude()
+
+
 def _hinges_to_quat(ang: np.ndarray, order: str) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
@@ -213,7 +264,10 @@ def _load_raw(name: str) -> tuple[np.ndarray, bool]:
 
 
 def load_clip(name: str) -> MotionClip:
-    """Load a DeepMimic clip by name (see :func:`available_clips`) in MuJoCo's frame."""
+    """Load a DeepMimic clip by name (see :func:`available_clips`) in MuJoCo's frame.
+
+    A ball joint of a cyclic clip whose Euler angles wind by whole turns over a cycle is re-fitted
+    not to wind (:func:`unwind_hinges`); of the 15 clips only dance_a's right shoulder does."""
     frames, loop = _load_raw(str(name).removeprefix("humanoid3d_"))
     dt = float(np.median(frames[:, 0]))
     root_pos = frames[:, 1:4][:, [0, 2, 1]] * np.array([1.0, -1.0, 1.0])  # (x, -z, y)
@@ -228,6 +282,8 @@ def load_clip(name: str) -> MotionClip:
             q = _quat_yup_to_zup(v)
             q /= np.linalg.norm(q, axis=1, keepdims=True)
             parts[joint] = _quat_to_hinges(q, C.BALL_ORDER[joint])
+            if loop and np.any(np.abs(parts[joint][-1] - parts[joint][0]) > np.pi):  # winds: re-fit
+                parts[joint] = unwind_hinges(parts[joint], q, C.BALL_ORDER[joint])
         else:
             parts[joint] = v  # rotation about the URDF's z = the model's -y hinge axis
     joints = np.concatenate([parts[b] for b in C.BODY_NAMES if b in parts], axis=1)

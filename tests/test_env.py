@@ -117,9 +117,10 @@ def test_vector_env_api():
 
 
 def test_winding_reference_starts_near_the_mean_pose_and_rewards_wrap():
-    """dance_a's right shoulder winds a full turn per cycle (Euler chain near its singularity):
-    its mean pose is a circular mean, start states lie within half a turn of it, and the pose
-    reward does not change when a hinge is turned by 2 pi (the same configuration)."""
+    """A hinge that winds a full turn per cycle (an Euler chain near its singularity; the shipped
+    clips are re-fitted not to, see test_motion): its mean pose is a circular mean, start states
+    lie within half a turn of it, and the pose reward does not change when a hinge is turned by
+    2 pi (the same configuration)."""
     from pdlib.env import mean_pose, wrap_angle
 
     assert np.allclose(wrap_angle([np.pi, -np.pi, 3 * np.pi + 0.1, 0.2]), [-np.pi, -np.pi, -np.pi + 0.1, 0.2])
@@ -129,8 +130,11 @@ def test_winding_reference_starts_near_the_mean_pose_and_rewards_wrap():
     walk.close()
     env = ImitationEnv(EnvConfig(motion="dance_a", num_envs=64, nthread=1))
     q = env._refs[env.morphs[0]].qpos[:, 7:]
-    assert np.ptp(q, axis=0).max() > 4 * np.pi  # the reference winds over the episode
     assert np.allclose(mean_pose(q + 2 * np.pi), env.mean_pose() + 2 * np.pi)
+    t = np.linspace(0, 1, 100)[:, None]
+    turn = 2 * np.pi * np.clip((t - 0.45) / 0.1, 0, 1)  # a full turn between 45 % and 55 % of the cycle
+    winding = np.hstack([0.3 + turn, 0.1 * np.sin(2 * np.pi * t)])
+    assert np.allclose(mean_pose(winding), [0.3, 0.0], atol=0.02)  # the plain mean: 0.3 + pi
     env.reset(seed=0)
     start = env._state[:, 8:36]  # time, then qpos: root (7), then the 28 hinges
     assert np.abs(start - env.mean_pose()).max() <= np.pi + 1e-9
@@ -141,3 +145,24 @@ def test_winding_reference_starts_near_the_mean_pose_and_rewards_wrap():
     turned[:, 7 + 6] += 2 * np.pi  # right_shoulder_x a full turn
     assert np.allclose(env.tracking_reward(sens, turned, qvel, idx, np.zeros(64)), r0)
     env.close()
+
+
+def test_root_drift_termination():
+    """max_root_drift ends episodes whose root leaves the reference path; off by default."""
+
+    def first_steps(drift, n=10):
+        env = ImitationEnv(EnvConfig(motion="cartwheel", num_envs=4, nthread=1, max_root_drift=drift))
+        env.reset(seed=0)
+        terms, drifted = [], []
+        for _ in range(n):
+            _, _, term, _, info = env.step(env._ref("qpos", env.start_idx + env.t_idx + 1)[:, 7:])
+            terms.append(term.copy())
+            drifted.append(info.get("drifted", np.zeros(4, bool)))
+        return np.array(terms), np.array(drifted)
+
+    term, drifted = first_steps(0.3)  # tracking the clip stays on its path
+    assert not term.any() and not drifted.any()
+    term, drifted = first_steps(1e-5, n=1)  # a millimetre-scale leash: every root strays at once
+    assert drifted.all() and term.all()
+    term, drifted = first_steps(None)
+    assert not term.any() and not drifted.any()

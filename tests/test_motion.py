@@ -44,6 +44,31 @@ def test_hinges_reproduce_the_ball_joints():
     assert np.abs(np.abs(np.sum(expect * got, axis=1)) - 1).max() < 1e-9
 
 
+def test_winding_ball_joints_are_refitted():
+    """dance_a's right shoulder Euler angles gain -1 / +1 turn a cycle near gimbal lock; the
+    loader re-fits them to the same orientations without winding (a policy cannot see turns)."""
+    frames, _ = M._load_raw("dance_a")
+    q = M._quat_yup_to_zup(frames[:, 25:29])  # right shoulder, after chest, neck, hip, knee, ankle
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    exact = M._quat_to_hinges(q, "xzy")
+    assert np.allclose(np.round((exact[-1] - exact[0]) / (2 * np.pi)), [-1, 0, 1])
+    clip = M.load_clip("dance_a")
+    ids = [C.JOINT_NAMES.index(f"right_shoulder_{a}") for a in "xzy"]
+    a = clip.joints[:, ids]
+    assert not clip.winding().any()
+    err = np.degrees(M.hinge_orientation_error(a, q, "xzy"))
+    assert err.mean() < 2.0 and err.max() < 25.0
+    assert np.abs(np.diff(a, axis=0)).max() < 1.0  # smooth: no jump of a turn between frames
+    assert np.degrees(M.hinge_orientation_error(exact, q, "xzy")).max() < 1e-6
+    # the other ball joints keep their exact angles (left shoulder: frame numbers 39-42)
+    q_left = M._quat_yup_to_zup(frames[:, 39:43])
+    q_left /= np.linalg.norm(q_left, axis=1, keepdims=True)
+    left = clip.joints[:, [C.JOINT_NAMES.index(f"left_shoulder_{a}") for a in "xzy"]]
+    assert np.allclose(left, M._quat_to_hinges(q_left, "xzy"))
+    for name in M.available_clips():
+        assert not M.load_clip(name).winding().any()
+
+
 def test_sample_is_continuous_across_cycles():
     clip = M.load_clip("walk")
     eps = 1e-6
