@@ -255,7 +255,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if cnp == "tpose":
         cnp = "base/tpose"
     env_cfg = env.EnvConfig(motion=args.motion, morph=args.morph, terrain=args.terrain, reward=args.reward,
-                            fall_height=args.fall_height, max_root_drift=args.max_root_drift)  # fmt: skip
+                            pose_reward=args.pose_reward, fall_height=args.fall_height,
+                            max_root_drift=args.max_root_drift)  # fmt: skip
     cfg = ppo.PPOConfig(samples=parse_samples(args.samples), seed=args.seed, arch=args.arch,
                         num_envs=args.num_envs, cnp_lambda=args.cnp_lambda if cnp else 0.0, cnp_recentre=args.cnp_recentre,
                         cnp_decoupled=not args.cnp_in_adam,
@@ -278,6 +279,8 @@ def _add_train(sub) -> None:
                    help="shift the CNP's output bias to the clip's mean pose (auto: if the CNP's motion differs)")
     p.add_argument("--cnp-in-adam", action="store_true",
                    help="add the CNP term to Adam's loss instead of a decoupled step (measured: worse, see README)")
+    p.add_argument("--pose-reward", default="hinge", choices=["hinge", "rotation"],
+                   help="pose term: per-hinge errors, or per-joint rotation angles as DeepMimic (used for dance_a)")
     p.add_argument("--fall-height", type=float, default=0.5, metavar="M",
                    help="end a training episode when the root is M metres below the reference's "
                         "(evaluation always uses 0.5)")

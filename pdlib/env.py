@@ -67,6 +67,10 @@ class EnvConfig:
     """time limit of an episode, seconds (truncation, not failure)"""
     reward: str = "tracking"
     """``"tracking"`` (DeepMimic-style, observation 225) or ``"amp"`` (discriminator, 223)"""
+    pose_reward: str = "hinge"
+    """pose term of the tracking reward: ``"hinge"`` (per-hinge angle errors, 28 parts) or
+    ``"rotation"`` (per-joint rotation angles, 12 parts, as DeepMimic: blind to how a ball
+    joint's rotation splits over its 3 hinges, which near gimbal lock is arbitrary)"""
     fall_height: float = 0.5
     """metres below the reference root height at which an episode ends"""
     early_termination: bool = True
@@ -107,6 +111,45 @@ def mean_pose(joints: np.ndarray) -> np.ndarray:
     for the other hinges it is within a few mrad of the plain mean."""
     c = np.angle(np.exp(1j * joints).mean(0))
     return c + 2 * np.pi * np.round((joints[0] - c) / (2 * np.pi))
+
+
+def _joint_layout() -> list[tuple[list[int], str]]:
+    """(hinge indices, intrinsic Euler order) of each of the 12 joints, in ``JOINT_NAMES`` order."""
+    out, i = [], 0
+    for b in C.BODY_NAMES:
+        if b in C.BALL_ORDER:
+            out.append((list(range(i, i + 3)), C.BALL_ORDER[b]))
+            i += 3
+        elif any(n == b for n in C.JOINT_NAMES):
+            out.append(([i], ""))
+            i += 1
+    assert i == C.NUM_DOF
+    return out
+
+
+def joint_rotation_errors(q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+    """(N, 12) angles, radians, between the joint rotations of hinge angles ``q`` and ``q_ref``
+    (both (N, 28)): for a ball joint the angle of R(q)^T R(q_ref), R the chain of its 3 hinges;
+    for a knee or elbow the wrapped angle difference."""
+    cols = []
+    for ids, order in _joint_layout():
+        if order:
+            a, b = _chain_quat(q[:, ids], order), _chain_quat(q_ref[:, ids], order)
+            cols.append(2 * np.arccos(np.abs(np.sum(a * b, axis=1)).clip(0, 1)))
+        else:
+            cols.append(np.abs(wrap_angle(q[:, ids[0]] - q_ref[:, ids[0]])))
+    return np.stack(cols, axis=1)
+
+
+def _chain_quat(ang: np.ndarray, order: str) -> np.ndarray:
+    """(N, 4) wxyz rotation of 3 chained hinges (intrinsic ``order``, e.g. ``"xzy"``), (N, 3) angles."""
+    out = None
+    for k, axis in enumerate(order):
+        h = np.zeros((len(ang), 4))
+        h[:, 0] = np.cos(ang[:, k] / 2)
+        h[:, 1 + "xyz".index(axis)] = np.sin(ang[:, k] / 2)
+        out = h if out is None else M._quat_mul(out, h)
+    return out
 
 
 def quat_to_mat(q: np.ndarray) -> np.ndarray:
@@ -257,6 +300,8 @@ class ImitationEnv:
             raise ValueError(f"num_envs must be >= 1, got {cfg.num_envs}")
         if cfg.reward not in ("tracking", "amp"):
             raise ValueError(f"reward must be 'tracking' or 'amp', got {cfg.reward!r}")
+        if cfg.pose_reward not in ("hinge", "rotation"):
+            raise ValueError(f"pose_reward must be 'hinge' or 'rotation', got {cfg.pose_reward!r}")
         if not 1 <= cfg.substeps <= 40:
             raise ValueError(f"substeps must be in [1, 40], got {cfg.substeps}")
         self.cfg = cfg
@@ -421,6 +466,8 @@ class ImitationEnv:
         later the walk's pose error was still 0.23 m)::
 
             pose = mean_j exp(-2 * |wrap(q_j - q^_j)|)       28 hinges, radians, wrapped to [-pi, pi)
+                   (pose_reward="rotation": mean over the 12 joints of exp(-2 * angle between the
+                   simulated and reference joint rotations), see :func:`joint_rotation_errors`)
             vel  = mean_j exp(-0.1 * (w_j - w^_j)^2)         28 hinges, rad/s
             ee   = mean_e exp(-5 * |p_e - p^_e|)             hands and feet rel. to the root, metres
             root = exp(-10 * |root - root^|^2 - 5 * angle(root, root^)^2)
@@ -431,7 +478,10 @@ class ImitationEnv:
         pos, quat, _, _ = self._split(sens)
         r_q, r_v = self._ref("qpos", idx), self._ref("qvel", idx)
         r_pos = self._ref("pos", idx) + self.origin[:, None, :]
-        pose = np.exp(-2.0 * np.abs(wrap_angle(qpos[:, 7:] - r_q[:, 7:]))).mean(axis=1)
+        if self.cfg.pose_reward == "rotation":
+            pose = np.exp(-2.0 * joint_rotation_errors(qpos[:, 7:], r_q[:, 7:])).mean(axis=1)
+        else:
+            pose = np.exp(-2.0 * np.abs(wrap_angle(qpos[:, 7:] - r_q[:, 7:]))).mean(axis=1)
         vel = np.exp(-0.1 * (qvel[:, 6:] - r_v[:, 6:]) ** 2).mean(axis=1)
         ee = pos[:, self.key_idx] - pos[:, :1]
         r_ee = r_pos[:, self.key_idx] - r_pos[:, :1]

@@ -166,3 +166,40 @@ def test_root_drift_termination():
     assert drifted.all() and term.all()
     term, drifted = first_steps(None)
     assert not term.any() and not drifted.any()
+
+
+def test_rotation_pose_reward_ignores_how_a_ball_joint_splits_over_its_hinges():
+    """At gimbal lock (xzy with z = -pi/2) x and y turn about the same axis: (x + d, z, y - d)
+    is the same shoulder rotation. The 'rotation' pose term sees no error; the hinge term does."""
+    from pdlib.env import _joint_layout, joint_rotation_errors
+
+    layout = _joint_layout()
+    assert len(layout) == 12 and sum(len(ids) for ids, _ in layout) == 28
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(5, 28))
+    q2 = q.copy()
+    q2[:, 13] += 0.3  # left elbow (a plain hinge): its error is the angle
+    q2[:, 0] += 2 * np.pi  # chest_y a full turn: the same rotation
+    err = joint_rotation_errors(q, q2)
+    assert np.allclose(err[:, 5], 0.3) and np.allclose(np.delete(err, 5, axis=1), 0, atol=1e-7)
+    i = C.JOINT_NAMES.index("right_shoulder_x")
+    assert list(C.JOINT_NAMES[i : i + 3]) == ["right_shoulder_x", "right_shoulder_z", "right_shoulder_y"]
+    q[:, i + 1] = -np.pi / 2
+    q3 = q.copy()
+    q3[:, i] += 0.8
+    q3[:, i + 2] -= 0.8
+    assert np.allclose(joint_rotation_errors(q, q3), 0, atol=1e-6)
+    env = ImitationEnv(EnvConfig(motion="dance_a", num_envs=5, nthread=1, pose_reward="rotation"))
+    env.reset(seed=0)
+    idx, sens, qvel = env.start_idx, env._last_sens, env._state[:, 36:]
+    ref = env._ref("qpos", idx)
+    a, b = ref.copy(), ref.copy()
+    a[:, 7 + i + 1] = b[:, 7 + i + 1] = -np.pi / 2
+    b[:, 7 + i] += 0.8
+    b[:, 7 + i + 2] -= 0.8
+    r = env.tracking_reward(sens, a, qvel, idx, np.zeros(5)), env.tracking_reward(sens, b, qvel, idx, np.zeros(5))
+    assert np.allclose(*r)
+    env.cfg.pose_reward = "hinge"
+    assert (env.tracking_reward(sens, b, qvel, idx, np.zeros(5)) < env.tracking_reward(sens, a, qvel, idx, np.zeros(5))).all()
+    with pytest.raises(ValueError, match="pose_reward"):
+        ImitationEnv(EnvConfig(motion="walk", num_envs=1, pose_reward="quat"))
