@@ -115,11 +115,11 @@ def metric_boxes(results: dict, metrics=("dtw", "fmd", "fall"), kinds=None, titl
     return fig
 
 
-def quality_curve(rows_by_run: dict, title: str = "walk from the T-pose CNP"):
+def quality_curve(rows_by_run: dict, title: str = "walk from the T-pose CNP", target: tuple | None = (0.10, 0.10)):
     """Fall rate and tracking error against training wall time, one line per run.
 
     ``rows_by_run``: ``{label: [{"wall_s", "fall_rate", "tracking_error"}, ...]}`` as returned
-    by :func:`pdlib.evaluate.snapshot_curve`.
+    by :func:`pdlib.evaluate.snapshot_curve`; ``target``: (metres, fall rate) drawn dashed, or None.
     """
     import matplotlib.pyplot as plt
 
@@ -130,8 +130,9 @@ def quality_curve(rows_by_run: dict, title: str = "walk from the T-pose CNP"):
         t = [r["wall_s"] / 60 for r in rows]
         ax[0].plot(t, [r["tracking_error"] for r in rows], "o-", label=label)
         ax[1].plot(t, [r["fall_rate"] for r in rows], "o-")
-    ax[0].axhline(0.10, color="0.5", ls="--", lw=1, label="target: 0.10 m, 10 % falls")
-    ax[1].axhline(0.10, color="0.5", ls="--", lw=1)
+    if target is not None:
+        ax[0].axhline(target[0], color="0.5", ls="--", lw=1, label=f"target: {target[0]:g} m, {100 * target[1]:g} % falls")
+        ax[1].axhline(target[1], color="0.5", ls="--", lw=1)
     ax[0].set_ylabel("tracking error (m)")
     ax[1].set_ylabel("fall rate (10-s rollouts)")
     for a in ax:

@@ -93,14 +93,14 @@ def clip_videos(profile: str) -> list[Path]:
 
 
 def policy_videos(profile: str) -> list[Path]:
-    """``figures/walk_policies_A_D.mp4``: the walk on A trained from scratch (``base/walk_scratch``),
-    its fine-tune to D (CNP = that walk), and the walk-on-A policy run unchanged on D (the naive
+    """``figures/walk_policies_A_D.mp4``: the walk on A (``base/walk``, from the T-pose CNP), its
+    fine-tune to D (CNP = that walk), and the walk-on-A policy run unchanged on D (the naive
     baseline of paper Fig. 10)."""
     from pdlib import character, render
     from pdlib import policy as P
 
     seconds = 4.0 if profile == "full" else 1.0
-    walk, walk_d = P.load(P.resolve("base/walk_scratch")), P.load(P.resolve("base/walk_D"))
+    walk, walk_d = P.load(P.resolve("base/walk")), P.load(P.resolve("base/walk_D"))
     runs = [(walk, "A", "walk on A (policy)"), (walk_d, "D", "D: fine-tuned, CNP = walk on A"),
             (walk, "D", "D: the walk-on-A policy as is")]  # fmt: skip
     videos, labels = [], []
@@ -138,6 +138,25 @@ def training_curves(profile: str) -> list[Path]:
 
     fig = plots.quality_curve(load_curves(), title="walk on A: quality against training wall time (2 cores)")
     path = plots.save_figure(fig, "walk_quality_vs_wall")
+    plt.close(fig)
+    return [path]
+
+
+HARD_CURVES_FILE = "hard_motions.curves.json"
+"""curves of the dance_a and cartwheel runs (not shipped yet), made as ``CURVES_FILE``"""
+
+
+def hard_motion_curves(profile: str) -> list[Path]:
+    """``figures/dance_cartwheel_quality_vs_wall.png``: the dance_a and cartwheel runs from the
+    T-pose CNP, as the walk's curves (the cartwheel's low fall rates come with 0.5 m of error:
+    it crouches on hands and feet instead of turning over, see README)."""
+    import matplotlib.pyplot as plt
+
+    from pdlib import plots
+
+    fig = plots.quality_curve(load_curves(HARD_CURVES_FILE), target=None,
+                              title="dance_a and cartwheel from the T-pose CNP: quality against wall time (2 cores)")  # fmt: skip
+    path = plots.save_figure(fig, "dance_cartwheel_quality_vs_wall")
     plt.close(fig)
     return [path]
 
@@ -228,6 +247,7 @@ FIGURES: dict[str, Callable[[str], list[Path]]] = {
     "fig07": lambda profile: _metric_figures()["fig07"](profile),
     "policy_videos": policy_videos,
     "training_curves": training_curves,
+    "hard_motion_curves": hard_motion_curves,
     "fig04": fig04_compact_vs_big,
 }
 
