@@ -302,6 +302,10 @@ class ImitationEnv:
             raise ValueError(f"reward must be 'tracking' or 'amp', got {cfg.reward!r}")
         if cfg.pose_reward not in ("hinge", "rotation"):
             raise ValueError(f"pose_reward must be 'hinge' or 'rotation', got {cfg.pose_reward!r}")
+        if not cfg.fall_height > 0:
+            raise ValueError(f"fall_height must be > 0 metres, got {cfg.fall_height}")
+        if cfg.max_root_drift is not None and not cfg.max_root_drift > 0:
+            raise ValueError(f"max_root_drift must be > 0 metres or None (off), got {cfg.max_root_drift}")
         if not 1 <= cfg.substeps <= 40:
             raise ValueError(f"substeps must be in [1, 40], got {cfg.substeps}")
         self.cfg = cfg

@@ -166,6 +166,9 @@ def test_root_drift_termination():
     assert drifted.all() and term.all()
     term, drifted = first_steps(None)
     assert not term.any() and not drifted.any()
+    for bad in (dict(max_root_drift=0.0), dict(max_root_drift=-1.0), dict(fall_height=0.0)):
+        with pytest.raises(ValueError, match="must be > 0"):
+            ImitationEnv(EnvConfig(motion="walk", num_envs=1, **bad))
 
 
 def test_rotation_pose_reward_ignores_how_a_ball_joint_splits_over_its_hinges():
