@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -113,7 +114,8 @@ def mean_pose(joints: np.ndarray) -> np.ndarray:
     return c + 2 * np.pi * np.round((joints[0] - c) / (2 * np.pi))
 
 
-def _joint_layout() -> list[tuple[list[int], str]]:
+@lru_cache(maxsize=1)
+def _joint_layout() -> tuple[tuple[list[int], str], ...]:
     """(hinge indices, intrinsic Euler order) of each of the 12 joints, in ``JOINT_NAMES`` order."""
     out, i = [], 0
     for b in C.BODY_NAMES:
@@ -124,7 +126,7 @@ def _joint_layout() -> list[tuple[list[int], str]]:
             out.append(([i], ""))
             i += 1
     assert i == C.NUM_DOF
-    return out
+    return tuple(out)
 
 
 def joint_rotation_errors(q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:

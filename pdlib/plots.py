@@ -131,7 +131,7 @@ def quality_curve(rows_by_run: dict, title: str = "walk from the T-pose CNP", ta
         ax[0].plot(t, [r["tracking_error"] for r in rows], "o-", label=label)
         ax[1].plot(t, [r["fall_rate"] for r in rows], "o-")
     if target is not None:
-        ax[0].axhline(target[0], color="0.5", ls="--", lw=1, label=f"target: {target[0]:g} m, {100 * target[1]:g} % falls")
+        ax[0].axhline(target[0], color="0.5", ls="--", lw=1, label=f"target: {target[0]:.2f} m, {100 * target[1]:g} % falls")
         ax[1].axhline(target[1], color="0.5", ls="--", lw=1)
     ax[0].set_ylabel("tracking error (m)")
     ax[1].set_ylabel("fall rate (10-s rollouts)")

@@ -129,17 +129,22 @@ def load_curves(name: str = CURVES_FILE) -> dict:
     return json.loads((P.shipped_policies_dir() / "base" / name).read_text())
 
 
-def training_curves(profile: str) -> list[Path]:
-    """``figures/walk_quality_vs_wall.png``: fall rate and tracking error of the walk runs'
-    snapshots (64 rollouts of 10 s each) against training wall time on the 2-core machine."""
+def _curves_figure(curves_file: str, figure_name: str, title: str, target) -> list[Path]:
     import matplotlib.pyplot as plt
 
     from pdlib import plots
 
-    fig = plots.quality_curve(load_curves(), title="walk on A: quality against training wall time (2 cores)")
-    path = plots.save_figure(fig, "walk_quality_vs_wall")
+    fig = plots.quality_curve(load_curves(curves_file), title=title, target=target)
+    path = plots.save_figure(fig, figure_name)
     plt.close(fig)
     return [path]
+
+
+def training_curves(profile: str) -> list[Path]:
+    """``figures/walk_quality_vs_wall.png``: fall rate and tracking error of the walk runs'
+    snapshots (64 rollouts of 10 s each) against training wall time on the 2-core machine."""
+    return _curves_figure(CURVES_FILE, "walk_quality_vs_wall", "walk on A: quality against training wall time (2 cores)",
+                          target=(0.10, 0.10))  # fmt: skip
 
 
 HARD_CURVES_FILE = "hard_motions.curves.json"
@@ -148,17 +153,10 @@ HARD_CURVES_FILE = "hard_motions.curves.json"
 
 def hard_motion_curves(profile: str) -> list[Path]:
     """``figures/dance_cartwheel_quality_vs_wall.png``: the dance_a and cartwheel runs from the
-    T-pose CNP, as the walk's curves (the cartwheel's low fall rates come with 0.5 m of error:
-    it crouches on hands and feet instead of turning over, see README)."""
-    import matplotlib.pyplot as plt
-
-    from pdlib import plots
-
-    fig = plots.quality_curve(load_curves(HARD_CURVES_FILE), target=None,
-                              title="dance_a and cartwheel from the T-pose CNP: quality against wall time (2 cores)")  # fmt: skip
-    path = plots.save_figure(fig, "dance_cartwheel_quality_vs_wall")
-    plt.close(fig)
-    return [path]
+    T-pose CNP, as the walk's curves (the cartwheel's low fall rates come with 0.5 m of error: it
+    swings its legs over its hands but does not come back up, and stays crouched; see README)."""
+    return _curves_figure(HARD_CURVES_FILE, "dance_cartwheel_quality_vs_wall",
+                          "dance_a and cartwheel from the T-pose CNP: quality against wall time (2 cores)", target=None)
 
 
 def _eval_line(pol) -> str:
