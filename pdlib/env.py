@@ -24,7 +24,8 @@ Episodes start at a random frame of the clip (reference state initialisation), e
 body other than the feet touches the ground (hands allowed for motions that need them; for the
 floor motions crawl, roll and getups no contact ends an episode) or when the root falls more than
 ``fall_height`` below the reference (and, if ``max_root_drift`` is set, when the root strays that
-far from the reference path), and are truncated at ``episode_seconds``.
+far from the reference path; if ``max_pose_error`` is set, when the pose strays that far from the
+reference's, see :func:`pose_error`), and are truncated at ``episode_seconds``.
 """
 
 from __future__ import annotations
@@ -81,6 +82,11 @@ class EnvConfig:
     episode also ends (a training curriculum, DeepMimic-style tracking termination: a policy that
     crouches in place while the clip travels is cut off). ``None``: off, as in evaluation, where
     only a fall ends a rollout early"""
+    max_pose_error: float | None = None
+    """metres of :func:`pose_error` (mean distance of the body points, root-relative, each in its
+    heading frame: the evaluation's tracking error) beyond which an episode also ends (a training
+    curriculum, as the body-distance terminations of UHC and PHC: a policy that survives in a
+    crouch while the clip stands up is cut off). ``None``: off, as in evaluation"""
     init_noise: float = 0.0
     """std of Gaussian noise added to the start pose's hinge angles (radians) and, times 10,
     to its joint velocities (rad/s); evaluation uses it so seeded rollouts differ"""
@@ -168,6 +174,13 @@ def heading(q: np.ndarray) -> np.ndarray:
     """(...,) yaw in radians of wxyz quaternions: the angle of the rotated x axis about z."""
     w, x, y, z = np.moveaxis(q, -1, 0)
     return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def pose_error(pos: np.ndarray, quat: np.ndarray, ref_pos: np.ndarray, ref_quat: np.ndarray) -> np.ndarray:
+    """(N,) mean distance in metres between body points relative to the root, each in its heading frame."""
+    a = np.einsum("nij,nbj->nbi", heading_inverse(quat[:, 0]), pos - pos[:, :1])
+    b = np.einsum("nij,nbj->nbi", heading_inverse(ref_quat[:, 0]), ref_pos - ref_pos[:, :1])
+    return np.linalg.norm(a - b, axis=-1).mean(axis=1)
 
 
 def heading_inverse(q_root: np.ndarray) -> np.ndarray:
@@ -308,6 +321,8 @@ class ImitationEnv:
             raise ValueError(f"fall_height must be > 0 metres, got {cfg.fall_height}")
         if cfg.max_root_drift is not None and not cfg.max_root_drift > 0:
             raise ValueError(f"max_root_drift must be > 0 metres or None (off), got {cfg.max_root_drift}")
+        if cfg.max_pose_error is not None and not cfg.max_pose_error > 0:
+            raise ValueError(f"max_pose_error must be > 0 metres or None (off), got {cfg.max_pose_error}")
         if not 1 <= cfg.substeps <= 40:
             raise ValueError(f"substeps must be in [1, 40], got {cfg.substeps}")
         self.cfg = cfg
@@ -537,6 +552,11 @@ class ImitationEnv:
                 drift = np.linalg.norm(np.nan_to_num(qpos[:, :2]) - r_xy, axis=1)
                 info["drifted"] = drift > self.cfg.max_root_drift
                 fell |= info["drifted"]
+            if self.cfg.max_pose_error is not None:
+                pos, quat, _, _ = self._split(sens)
+                err = pose_error(pos, quat, self._ref("pos", idx), self._ref("quat", idx))
+                info["strayed"] = err > self.cfg.max_pose_error
+                fell |= info["strayed"]
         ref_len = np.array([len(r.qpos) for r in self._ref_of_env])
         truncated = ~fell & ((self.t_idx >= self.episode_steps) | (idx >= ref_len - 1))
         done = fell | truncated

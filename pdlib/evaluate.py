@@ -20,14 +20,7 @@ import numpy as np
 
 from pdlib import motion as M
 from pdlib import policy as P
-from pdlib.env import CONTROL_HZ, EnvConfig, ImitationEnv, heading_inverse
-
-
-def pose_error(pos: np.ndarray, quat: np.ndarray, ref_pos: np.ndarray, ref_quat: np.ndarray) -> np.ndarray:
-    """(N,) mean distance in metres between body points relative to the root, each in its heading frame."""
-    a = np.einsum("nij,nbj->nbi", heading_inverse(quat[:, 0]), pos - pos[:, :1])
-    b = np.einsum("nij,nbj->nbi", heading_inverse(ref_quat[:, 0]), ref_pos - ref_pos[:, :1])
-    return np.linalg.norm(a - b, axis=-1).mean(axis=1)
+from pdlib.env import CONTROL_HZ, EnvConfig, ImitationEnv, pose_error
 
 
 def env_config_for(pol: P.Policy, **overrides) -> EnvConfig:

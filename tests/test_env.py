@@ -147,26 +147,27 @@ def test_winding_reference_starts_near_the_mean_pose_and_rewards_wrap():
     env.close()
 
 
-def test_root_drift_termination():
-    """max_root_drift ends episodes whose root leaves the reference path; off by default."""
+@pytest.mark.parametrize("field,flag", [("max_root_drift", "drifted"), ("max_pose_error", "strayed")])
+def test_tracking_terminations(field, flag):
+    """max_root_drift / max_pose_error end episodes that leave the reference; off by default."""
 
-    def first_steps(drift, n=10):
-        env = ImitationEnv(EnvConfig(motion="cartwheel", num_envs=4, nthread=1, max_root_drift=drift))
+    def first_steps(limit, n=10):
+        env = ImitationEnv(EnvConfig(motion="cartwheel", num_envs=4, nthread=1, **{field: limit}))
         env.reset(seed=0)
-        terms, drifted = [], []
+        terms, flags = [], []
         for _ in range(n):
             _, _, term, _, info = env.step(env._ref("qpos", env.start_idx + env.t_idx + 1)[:, 7:])
             terms.append(term.copy())
-            drifted.append(info.get("drifted", np.zeros(4, bool)))
-        return np.array(terms), np.array(drifted)
+            flags.append(info.get(flag, np.zeros(4, bool)))
+        return np.array(terms), np.array(flags)
 
-    term, drifted = first_steps(0.3)  # tracking the clip stays on its path
-    assert not term.any() and not drifted.any()
-    term, drifted = first_steps(1e-5, n=1)  # a millimetre-scale leash: every root strays at once
-    assert drifted.all() and term.all()
-    term, drifted = first_steps(None)
-    assert not term.any() and not drifted.any()
-    for bad in (dict(max_root_drift=0.0), dict(max_root_drift=-1.0), dict(fall_height=0.0)):
+    term, flags = first_steps(0.3)  # tracking the clip stays near it
+    assert not term.any() and not flags.any()
+    term, flags = first_steps(1e-5, n=1)  # a millimetre-scale leash: every character strays at once
+    assert flags.all() and term.all()
+    term, flags = first_steps(None)
+    assert not term.any() and not flags.any()
+    for bad in ({field: 0.0}, {field: -1.0}, dict(fall_height=0.0)):
         with pytest.raises(ValueError, match="must be > 0"):
             ImitationEnv(EnvConfig(motion="walk", num_envs=1, **bad))
 
