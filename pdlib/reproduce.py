@@ -159,6 +159,21 @@ def hard_motion_curves(profile: str) -> list[Path]:
                           "dance_a and cartwheel from the T-pose CNP: quality against wall time (2 cores)", target=None)
 
 
+def hard_motion_videos(profile: str) -> list[Path]:
+    """``figures/policy_<motion>.mp4``: the shipped dance_a and cartwheel policies (left) beside
+    their clips (right), from the same start frame, so that one sees how far from the clip they
+    are (the README's numbers: they are shipped as the best attempts so far, not as imitations)."""
+    from pdlib import render
+    from pdlib import policy as P
+
+    seconds = 5.0 if profile == "full" else 1.0
+    paths = []
+    for name in ("dance_a", "cartwheel"):
+        frames = render.policy_video(P.load(P.resolve(f"base/{name}")), seconds, seed=0)
+        paths.append(render.write_video(figures_dir() / f"policy_{name}.mp4", frames, fps=30))
+    return paths
+
+
 def _eval_line(pol) -> str:
     ev = next(iter(pol.meta.get("metrics", {}).values()), None)
     mins = pol.meta["wall_s"] / 60
@@ -246,6 +261,7 @@ FIGURES: dict[str, Callable[[str], list[Path]]] = {
     "policy_videos": policy_videos,
     "training_curves": training_curves,
     "hard_motion_curves": hard_motion_curves,
+    "hard_motion_videos": hard_motion_videos,
     "fig04": fig04_compact_vs_big,
 }
 

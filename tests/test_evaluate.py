@@ -16,12 +16,13 @@ def test_shipped_tpose_holds_and_fails_on_walk():
     assert walk["seconds"].mean() < still["seconds"].mean()
 
 
-SHIPPED_FROM_TPOSE = ("walk", "run")  # dance_a and cartwheel: not yet good enough to ship (README)
+SHIPPED_FROM_TPOSE = ("walk", "run", "dance_a", "cartwheel")  # the last two: best attempts, not imitations (README)
 
 
 def test_shipped_policy_set_descends_from_the_tpose_cnp():
     """The starting policy-set (issue 3): the T-pose CNP and, from it, four motions on A, each
-    with its log and a 256-rollout evaluation in its metadata; each stays upright for 2 s."""
+    with its log and a 256-rollout evaluation in its metadata; each falls in fewer than half of
+    its rollouts (dance_a and cartwheel: best attempts, see README; their numbers are stored)."""
     base = P.shipped_policies_dir() / "base"
     tpose = P.load(base / "tpose.policy")
     assert tpose.meta["cnp"] is None and tpose.motion == "tpose"
@@ -31,7 +32,7 @@ def test_shipped_policy_set_descends_from_the_tpose_cnp():
         assert pol.meta["morphology"] == tpose.meta["morphology"]  # character A
         assert (base / f"{name}.log.csv").is_file()
         ev = pol.meta["metrics"]["eval_256x10s_seed0"]
-        assert ev["rollouts"] == 256 and 0.0 <= ev["fall_rate"] <= 1.0
+        assert ev["rollouts"] == 256 and 0.0 <= ev["fall_rate"] < 0.5 and ev["tracking_error"] > 0
         # the CNP term kept theta near the T-pose (re-centred output bias aside)
         assert np.linalg.norm(pol.theta[:-28] - tpose.theta[:-28]) < np.linalg.norm(tpose.theta[:-28])
 
