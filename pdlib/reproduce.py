@@ -148,7 +148,7 @@ def training_curves(profile: str) -> list[Path]:
 
 
 HARD_CURVES_FILE = "hard_motions.curves.json"
-"""curves of the dance_a and cartwheel runs (not shipped yet), made as ``CURVES_FILE``"""
+"""curves of the dance_a and cartwheel runs (the shipped files are their best attempts), made as ``CURVES_FILE``"""
 
 
 def hard_motion_curves(profile: str) -> list[Path]:
