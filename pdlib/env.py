@@ -539,6 +539,7 @@ class ImitationEnv:
             rew = self.tracking_reward(sens, np.nan_to_num(qpos), np.nan_to_num(qvel), idx, ground)
         else:
             rew = np.zeros(self.num_envs)  # the AMP reward comes from the discriminator (pdlib.amp)
+        pos, quat, _, _ = self._split(sens)
         # termination
         fell = ~finite
         if self.cfg.early_termination:
@@ -553,7 +554,6 @@ class ImitationEnv:
                 info["drifted"] = drift > self.cfg.max_root_drift
                 fell |= info["drifted"]
             if self.cfg.max_pose_error is not None:
-                pos, quat, _, _ = self._split(sens)
                 err = pose_error(pos, quat, self._ref("pos", idx), self._ref("quat", idx))
                 info["strayed"] = err > self.cfg.max_pose_error
                 fell |= info["strayed"]
@@ -562,7 +562,6 @@ class ImitationEnv:
         done = fell | truncated
         rew = np.where(fell, 0.0, rew)
         self._last_sens[:] = sens
-        pos, quat, _, _ = self._split(sens)
         # poses at the end of this step, kept before any auto-reset (for metrics and videos)
         self.step_poses = dict(pos=pos.copy(), quat=quat.copy(),
                                ref_pos=self._ref("pos", idx) + self.origin[:, None, :], ref_quat=self._ref("quat", idx))
