@@ -321,6 +321,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
                    fall_rate=res["fall_rate"], fall_rate_defined=res["fall_rate_defined"],
                    tracking_error=round(res["mean_tracking_error"], 5),
                    mean_seconds_survived=round(float(res["seconds"].mean()), 3), wall_s=round(res["wall_s"], 2))  # fmt: skip
+    if res["fall_rate_defined"]:  # ten bins of the clip phase each rollout started at
+        summary["fall_rate_by_start_phase"] = [None if f is None else round(f, 3)
+                                               for f in evaluate.fall_rate_by_phase(res["fell"], res["start_phase"])]
     if "dtw_mean" in res:
         summary.update(dtw_mean=round(res["dtw_mean"], 5), dtw_std=round(res["dtw_std"], 5),
                        dtw_median=round(float(np.nanmedian(res["dtw"])), 5), fmd=round(res["fmd"], 4))

@@ -42,7 +42,7 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     """Run ``n`` evaluation rollouts; returns per-rollout arrays and summary numbers.
 
     Keys: ``fell`` (n,) bool, ``seconds`` (n,) time survived, ``tracking_error`` (n,) metres,
-    ``fall_rate``, ``fall_rate_defined``, ``mean_tracking_error``, ``wall_s``; with ``record``,
+    ``start_phase`` (n,) the clip's phase in [0, 1) at each start, ``fall_rate``, ``fall_rate_defined``, ``mean_tracking_error``, ``wall_s``; with ``record``,
     ``sim_pos``/``sim_quat``/``ref_pos``/``ref_quat`` lists of (T_i, 15, 3|4) body trajectories.
 
     With ``motion_metrics`` also ``dtw`` (n,) metres and ``fmd`` (paper Sec. 4): each rollout's
@@ -56,7 +56,7 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
         raise ValueError(f"rollouts must be >= 1, got {n}")
     t0 = time.perf_counter()
     steps = int(round(seconds * CONTROL_HZ))
-    fell, alive_s, err = np.zeros(n, bool), np.zeros(n), np.zeros(n)
+    fell, alive_s, err, start_phase = np.zeros(n, bool), np.zeros(n), np.zeros(n), np.zeros(n)
     rec = {k: [] for k in ("sim_pos", "sim_quat", "ref_pos", "ref_quat")}
     bar = None
     if progress:
@@ -71,6 +71,7 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
         obs = env.reset(seed=seed + b0)
         starts, origins = env.start_idx.copy(), env.origin.copy()
         ref_tables = list(env._ref_of_env)
+        start_phase[b0 : b0 + nb] = [r.phase[s] for r, s in zip(ref_tables, starts)]
         alive = np.ones(nb, bool)
         esum, ecount = np.zeros(nb), np.zeros(nb)
         traj = {k: [] for k in rec}
@@ -109,7 +110,7 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
         bar.close()
     defined = env_overrides.get("motion", pol.motion) not in M.FLOOR_MOTIONS
     out = dict(
-        n=n, seconds_per_rollout=seconds, fell=fell, seconds=alive_s, tracking_error=err,
+        n=n, seconds_per_rollout=seconds, fell=fell, seconds=alive_s, tracking_error=err, start_phase=start_phase,
         fall_rate=float(fell.mean()) if defined else 0.0, fall_rate_defined=defined,
         mean_tracking_error=float(err.mean()), wall_s=time.perf_counter() - t0,
     )  # fmt: skip
@@ -118,6 +119,17 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     if motion_metrics:
         out.update(_motion_metrics(pol, rec, env_overrides))
     return out
+
+
+def fall_rate_by_phase(fell: np.ndarray, start_phase: np.ndarray, bins: int = 10) -> list:
+    """Fraction of rollouts that fell, by the clip phase they started at: ``bins`` equal bins of
+    [0, 1), ``None`` for a bin no rollout started in. Where a policy's falls come from: a few bad
+    start phases (a hard segment that it never learned) or everywhere alike."""
+    fell, start_phase = np.asarray(fell, bool), np.asarray(start_phase, float)
+    if fell.shape != start_phase.shape:
+        raise ValueError(f"fell {fell.shape} and start_phase {start_phase.shape} must have the same shape")
+    k = np.clip((start_phase * bins).astype(int), 0, bins - 1)
+    return [float(fell[k == b].mean()) if np.any(k == b) else None for b in range(bins)]
 
 
 FMD_STRIDE = 17  # frames between the simulated windows pooled for FMD (window K = 34)

@@ -1,6 +1,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from pdlib import cli, evaluate, ppo
 from pdlib import policy as P
@@ -54,6 +55,23 @@ def test_eval_cli_json(capsys):
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["rollouts"] == 4 and 0.0 <= out["fall_rate"] <= 1.0 and out["tracking_error"] >= 0
     assert out["dtw_mean"] >= 0 and "fmd" in out
+    by_phase = out["fall_rate_by_start_phase"]
+    assert len(by_phase) == 10 and all(f is None or 0.0 <= f <= 1.0 for f in by_phase)
+
+
+def test_fall_rate_by_start_phase_bins_rollouts_by_where_they_started():
+    fell, phase = [True, False, True, True], [0.05, 0.07, 0.55, 0.999]
+    assert evaluate.fall_rate_by_phase(fell, phase, bins=2) == [0.5, 1.0]
+    tenths = evaluate.fall_rate_by_phase(fell, phase)
+    assert tenths[0] == 0.5 and tenths[5] == 1.0 and tenths[9] == 1.0 and tenths[1] is None
+    with pytest.raises(ValueError, match="same shape"):
+        evaluate.fall_rate_by_phase(fell, phase[:3])
+
+
+def test_rollouts_report_the_clip_phase_each_rollout_started_at():
+    res = evaluate.rollouts(P.load(P.resolve("base/walk")), n=8, seconds=0.2, seed=5)
+    assert res["start_phase"].shape == (8,) and np.all((0 <= res["start_phase"]) & (res["start_phase"] < 1))
+    assert len(np.unique(res["start_phase"])) > 1  # random start frames
 
 
 def test_standing_policy_scores_worse_dtw_on_walk_than_the_walk_policy():
