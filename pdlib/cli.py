@@ -251,6 +251,8 @@ def parse_samples(text: str) -> int:
 def _cmd_train(args: argparse.Namespace) -> int:
     from pdlib import env, ppo
 
+    if args.lr_actor is not None and not args.lr_actor > 0:
+        raise ValueError(f"--lr-actor must be > 0, got {args.lr_actor}")
     cnp = None if args.cnp in (None, "none") else args.cnp
     if cnp == "tpose":
         cnp = "base/tpose"
@@ -261,7 +263,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
                         num_envs=args.num_envs, cnp_lambda=args.cnp_lambda if cnp else 0.0, cnp_recentre=args.cnp_recentre,
                         cnp_decoupled=not args.cnp_in_adam,
                         max_wall_s=60.0 * args.max_minutes if args.max_minutes else float("inf"),
-                        snapshot_every_s=60.0 * args.snapshot_minutes)  # fmt: skip
+                        snapshot_every_s=60.0 * args.snapshot_minutes,
+                        **({} if args.lr_actor is None else dict(lr_actor=args.lr_actor)))  # fmt: skip
     out = ppo.train(env_cfg, cfg, args.out, cnp=cnp, resume=not args.restart, progress=not args.no_progress,
                     name=args.name)  # fmt: skip
     print(f"wrote {out}")
@@ -295,6 +298,9 @@ def _add_train(sub) -> None:
     p.add_argument("--arch", default="compact", choices=["compact", "big"])
     p.add_argument("--reward", default="tracking", choices=["tracking", "amp"])
     p.add_argument("--num-envs", type=int, default=128)
+    p.add_argument("--lr-actor", type=float, default=None,
+                   help="actor step size (default 1e-4, PPOConfig; the output bias gets x bias_lr_mult); "
+                        "on resume it replaces the checkpoint's")
     p.add_argument("--max-minutes", type=float, default=None, help="stop after this much training wall time")
     p.add_argument("--snapshot-minutes", type=float, default=0.0, help="keep a policy snapshot this often")
     p.add_argument("--name", default=None, help="policy file name (default: the motion)")

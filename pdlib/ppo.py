@@ -274,6 +274,9 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         critic.load_state_dict(ck["critic"])
         opt_pi.load_state_dict(ck["opt_pi"])
         opt_v.load_state_dict(ck["opt_v"])
+        if cfg.kl_target is None:  # a fixed step size is this run's config (a resume may lower it)
+            opt_pi.param_groups[0]["lr"], opt_pi.param_groups[1]["lr"] = cfg.lr_actor, cfg.lr_actor * cfg.bias_lr_mult
+            opt_v.param_groups[0]["lr"] = cfg.lr_critic
         st = TrainState(**ck["state"])
         env.rng = np.random.default_rng(ck["env_rng_seed"])
         gen.manual_seed(int(ck["gen_seed"]))

@@ -151,3 +151,21 @@ def test_killed_run_resumes_without_losing_iterations(tmp_path):
     assert same == [{k: (v if v == v else None) for k, v in r.items()} for r in before]  # kept as they were
     assert after[-1]["samples"] == target
     P.load(out / "tpose.policy")
+
+
+def test_resume_takes_the_new_step_size(tmp_path):
+    """A plateaued run can be continued with a smaller fixed step size (``pdlib train --lr-actor``)."""
+    out = tmp_path / "tp"
+    ppo.train(EnvConfig(motion="tpose"), tiny_cfg(), out, progress=False)
+    ppo.train(EnvConfig(motion="tpose"), tiny_cfg(samples=4 * 8 * 16, lr_actor=3e-5), out, progress=False)
+    log = ppo.load_log(out / "log.csv")
+    assert [r["lr_actor"] for r in log] == [1e-4, 1e-4, 3e-5, 3e-5]
+    ck = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert [g["lr"] for g in ck["opt_pi"]["param_groups"]] == pytest.approx([3e-5, 3e-4])
+
+
+def test_train_cli_rejects_a_step_size_that_is_not_positive(tmp_path, capsys):
+    from pdlib import cli
+
+    assert cli.main(["train", "--motion", "tpose", "--lr-actor", "0", "--out", str(tmp_path / "x")]) == 2
+    assert "--lr-actor must be > 0" in capsys.readouterr().err and not (tmp_path / "x").exists()
