@@ -42,7 +42,8 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     """Run ``n`` evaluation rollouts; returns per-rollout arrays and summary numbers.
 
     Keys: ``fell`` (n,) bool, ``seconds`` (n,) time survived, ``tracking_error`` (n,) metres,
-    ``start_phase`` (n,) the clip's phase in [0, 1) at each start, ``fall_rate``, ``fall_rate_defined``, ``mean_tracking_error``, ``wall_s``; with ``record``,
+    ``start_phase`` (n,) the clip's phase in [0, 1) at each start, ``fall_rate``,
+    ``fall_rate_defined``, ``mean_tracking_error``, ``wall_s``; with ``record``,
     ``sim_pos``/``sim_quat``/``ref_pos``/``ref_quat`` lists of (T_i, 15, 3|4) body trajectories.
 
     With ``motion_metrics`` also ``dtw`` (n,) metres and ``fmd`` (paper Sec. 4): each rollout's
