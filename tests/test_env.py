@@ -58,6 +58,24 @@ def test_same_seed_same_rollout():
     assert np.array_equal(run(), run())
 
 
+def test_a_character_does_not_depend_on_its_batch():
+    """The same start state and PD targets give the same trajectory whatever else is in the
+    batch (here 2 of 6 characters, 1 or 2 threads): evaluations of different sizes differ only
+    by their random start draws, never through the batched physics."""
+    big = ImitationEnv(EnvConfig(motion="walk", num_envs=6, nthread=2, seed=5))
+    small = ImitationEnv(EnvConfig(motion="walk", num_envs=2, nthread=1, seed=9))
+    big.reset(seed=5)
+    small.reset(seed=9)
+    for k in ("_state", "_last_sens", "start_idx", "t_idx", "origin"):
+        getattr(small, k)[:] = getattr(big, k)[2:4]
+    act_rng = np.random.default_rng(1)
+    for _ in range(15):
+        act = big._ref("qpos", big.start_idx + big.t_idx + 1)[:, 7:] + 0.1 * act_rng.normal(size=(6, 28))
+        ob, rb, *_ = big.step(act)
+        os_, rs, *_ = small.step(act[2:4])
+        assert np.array_equal(ob[2:4], os_) and np.array_equal(rb[2:4], rs)
+
+
 def test_reference_actions_track_the_clip(walk_env):
     """PD targets = the reference pose: high reward at first (the physics and the clip agree)."""
     walk_env.reset(seed=1)
