@@ -532,7 +532,7 @@ class ImitationEnv:
         qpos, qvel = self._state[:, 1 : 1 + nq], self._state[:, 1 + nq :]
         finite = np.isfinite(self._state).all(axis=1) & ~diverged
         # rewards
-        info: dict = {}
+        info: dict = {"diverged": ~finite}  # (N,) bool: this step's simulation blew up (counts as a fall)
         sens = np.nan_to_num(sens)
         ground = self._ground_under_root(sens)
         if self.cfg.reward == "tracking":

@@ -198,7 +198,7 @@ class Critic(nn.Module):
 
 LOG_FIELDS = ["iteration", "samples", "wall_s", "samples_per_s", "mean_reward", "episode_len",
               "episodes", "loss_pi", "loss_v", "loss_cnp", "cnp_dist", "approx_kl", "clipfrac", "lr_actor",
-              "loss_d", "d_ref", "d_pi"]  # fmt: skip
+              "loss_d", "d_ref", "d_pi", "diverged"]  # fmt: skip
 
 
 @dataclass
@@ -303,7 +303,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
     t_start = time.perf_counter() - st.wall_s
     while st.samples < cfg.samples and st.wall_s < cfg.max_wall_s:
         t_iter = time.perf_counter()
-        finished_len = []
+        finished_len, n_diverged = [], 0
         # ---- rollout ------------------------------------------------------------------------------
         for t in range(T):
             o = torch.as_tensor(obs)
@@ -314,6 +314,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                 v = critic(o)
             nobs, rew, term, trunc, info = env.step(a.numpy())
             buf_next[t] = nobs
+            n_diverged += int(info["diverged"].sum())
             buf_boot[t] = 0.0
             if "final_ids" in info:
                 ids = info["final_ids"]
@@ -395,7 +396,8 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             samples_per_s=round(T * N / (time.perf_counter() - t_iter), 1),
             mean_reward=round(float(np.mean(buf_rew)), 5),
             episode_len=round(float(np.mean(finished_len)), 2) if finished_len else "",
-            episodes=len(finished_len), cnp_dist=round(cnp_dist, 5), lr_actor=opt_pi.param_groups[0]["lr"],
+            episodes=len(finished_len), diverged=n_diverged, cnp_dist=round(cnp_dist, 5),
+            lr_actor=opt_pi.param_groups[0]["lr"],
             **{k: round(float(np.mean(v)), 6) for k, v in stats.items()},
             **{k: round(v, 5) for k, v in amp_stats.items()},
         )  # fmt: skip

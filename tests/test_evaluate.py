@@ -90,6 +90,7 @@ def test_diverged_simulation_counts_as_a_fall():
     env._state[1, 1 + 35 + 6] = 1e12  # an absurd joint velocity: MuJoCo resets that data
     _, rew, term, _, info = env.step(np.zeros((2, 28)))
     assert term[1] and not term[0] and rew[1] == 0.0
+    assert info["diverged"].tolist() == [False, True]  # what `pdlib train` counts in its log
 
 
 def test_fall_rate_metric():

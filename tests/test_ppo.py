@@ -109,6 +109,7 @@ def test_two_iteration_smoke(tmp_path):
     pol = P.load(path, expect={"motion": "tpose"})
     log = ppo.load_log(tmp_path / "tp" / "log.csv")
     assert [r["iteration"] for r in log] == [1, 2] and pol.meta["samples"] == 256
+    assert [r["diverged"] for r in log] == [0, 0]  # characters whose simulation blew up, per iteration
     assert np.isfinite(pol.theta).all()
     # fine-tune from it as CNP: the actor starts at theta_cnp, the CNP term is active
     walk_cfg = EnvConfig(motion="walk", fall_height=0.25, max_root_drift=0.75, max_pose_error=0.4)  # training-only terminations
