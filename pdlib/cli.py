@@ -330,6 +330,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     if res["fall_rate_defined"]:  # ten bins of the clip phase each rollout started at
         summary["fall_rate_by_start_phase"] = [None if f is None else round(f, 3)
                                                for f in evaluate.fall_rate_by_phase(res["fell"], res["start_phase"])]
+        summary["fall_causes"] = res["fall_causes"]
     if "dtw_mean" in res:
         summary.update(dtw_mean=round(res["dtw_mean"], 5), dtw_std=round(res["dtw_std"], 5),
                        dtw_median=round(float(np.nanmedian(res["dtw"])), 5), fmd=round(res["fmd"], 4))

@@ -544,10 +544,12 @@ class ImitationEnv:
         fell = ~finite
         if self.cfg.early_termination:
             if self.contact_bodies:
-                contact = self._out_sens[:, :, 15 * 13 :].max(axis=1)  # any substep
-                fell |= contact.max(axis=1) > 0.5
+                # (N, len(contact_bodies)) bool: that body touched the ground in some substep
+                info["touched"] = self._out_sens[:, :, 15 * 13 :].max(axis=1) > 0.5
+                fell |= info["touched"].any(axis=1)
             height = np.nan_to_num(qpos[:, 2], nan=-1e9) - ground  # root above the ground under it
-            fell |= height < self._ref("pos", idx)[:, 0, 2] - self.cfg.fall_height
+            info["low"] = height < self._ref("pos", idx)[:, 0, 2] - self.cfg.fall_height
+            fell |= info["low"]
             if self.cfg.max_root_drift is not None:
                 r_xy = self._ref("pos", idx)[:, 0, :2] + self.origin[:, :2]
                 drift = np.linalg.norm(np.nan_to_num(qpos[:, :2]) - r_xy, axis=1)

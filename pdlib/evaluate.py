@@ -42,7 +42,10 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     """Run ``n`` evaluation rollouts; returns per-rollout arrays and summary numbers.
 
     Keys: ``fell`` (n,) bool, ``seconds`` (n,) time survived, ``tracking_error`` (n,) metres,
-    ``start_phase`` (n,) the clip's phase in [0, 1) at each start, ``fall_rate``,
+    ``start_phase`` (n,) the clip's phase in [0, 1) at each start, ``fall_causes`` (a dict:
+    for each cause, the number of falls it ended -- a body's name for a body that touched the
+    ground, ``root_height`` for a root too far below the reference's, ``diverged`` for a
+    simulation that blew up; one fall can have several causes), ``fall_rate``,
     ``fall_rate_defined``, ``mean_tracking_error``, ``wall_s``; with ``record``,
     ``sim_pos``/``sim_quat``/``ref_pos``/``ref_quat`` lists of (T_i, 15, 3|4) body trajectories.
 
@@ -58,6 +61,7 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     t0 = time.perf_counter()
     steps = int(round(seconds * CONTROL_HZ))
     fell, alive_s, err, start_phase = np.zeros(n, bool), np.zeros(n), np.zeros(n), np.zeros(n)
+    causes: dict = {}
     rec = {k: [] for k in ("sim_pos", "sim_quat", "ref_pos", "ref_quat")}
     bar = None
     if progress:
@@ -87,7 +91,10 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
             if record:
                 for k, v in zip(rec, (pos, quat, rpos, rquat)):
                     traj[k].append(v.copy())
-            fell[b0 : b0 + nb] |= alive & term
+            new_falls = alive & term
+            fell[b0 : b0 + nb] |= new_falls
+            if new_falls.any():
+                _count_causes(causes, info, new_falls, env.contact_bodies)
             alive &= ~(term | trunc)
             if not alive.any():
                 break
@@ -112,6 +119,7 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     defined = env_overrides.get("motion", pol.motion) not in M.FLOOR_MOTIONS
     out = dict(
         n=n, seconds_per_rollout=seconds, fell=fell, seconds=alive_s, tracking_error=err, start_phase=start_phase,
+        fall_causes=dict(sorted(causes.items(), key=lambda kv: -kv[1])),
         fall_rate=float(fell.mean()) if defined else 0.0, fall_rate_defined=defined,
         mean_tracking_error=float(err.mean()), wall_s=time.perf_counter() - t0,
     )  # fmt: skip
@@ -120,6 +128,16 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     if motion_metrics:
         out.update(_motion_metrics(pol, rec, env_overrides))
     return out
+
+
+def _count_causes(causes: dict, info: dict, falls: np.ndarray, contact_bodies: list):
+    """Add, for the characters ``falls`` (bool) that fell this step, what ended them."""
+    flags = [("diverged", info["diverged"]), ("root_height", info.get("low"))]
+    flags += [(b, info["touched"][:, j]) for j, b in enumerate(contact_bodies)] if "touched" in info else []
+    for name, flag in flags:
+        k = int((falls & flag).sum()) if flag is not None else 0
+        if k:
+            causes[name] = causes.get(name, 0) + k
 
 
 def fall_rate_by_phase(fell: np.ndarray, start_phase: np.ndarray, bins: int = 10) -> list:

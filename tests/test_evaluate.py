@@ -3,6 +3,7 @@ import json
 import numpy as np
 import pytest
 
+from pdlib import character as C
 from pdlib import cli, evaluate, ppo
 from pdlib import policy as P
 from pdlib.env import EnvConfig, ImitationEnv
@@ -15,6 +16,11 @@ def test_shipped_tpose_holds_and_fails_on_walk():
     walk = evaluate.rollouts(pol, n=8, seconds=2.0, seed=0, motion="walk")  # the naive baseline
     assert walk["mean_tracking_error"] > 3 * still["mean_tracking_error"]
     assert walk["seconds"].mean() < still["seconds"].mean()
+    assert still["fall_causes"] == {}
+    # every fall has at least one cause, each a contact body, the root's height or a blow-up
+    falls, causes = int(walk["fell"].sum()), walk["fall_causes"]
+    assert falls > 0 and falls <= sum(causes.values()) <= falls * 15  # 13 bodies (not the feet), height, blow-up
+    assert set(causes) <= {"root_height", "diverged", *C.BODY_NAMES} and "left_ankle" not in causes
 
 
 SHIPPED_FROM_TPOSE = ("walk", "run", "dance_a", "cartwheel")  # the last two: best attempts, not imitations (README)
@@ -57,6 +63,7 @@ def test_eval_cli_json(capsys):
     assert out["dtw_mean"] >= 0 and "fmd" in out
     by_phase = out["fall_rate_by_start_phase"]
     assert len(by_phase) == 10 and all(f is None or 0.0 <= f <= 1.0 for f in by_phase)
+    assert isinstance(out["fall_causes"], dict)
 
 
 def test_fall_rate_by_start_phase_bins_rollouts_by_where_they_started():
