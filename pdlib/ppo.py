@@ -389,7 +389,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         # ---- log and checkpoint ---------------------------------------------------------------------
         st.iteration += 1
         st.samples += T * N
-        st.wall_s = time.perf_counter() - t_start
+        wall_before, st.wall_s = st.wall_s, time.perf_counter() - t_start
         cnp_dist = float(torch.linalg.norm(actor.theta_tensor().detach() - theta_cnp)) if theta_cnp is not None else 0.0
         row = dict(
             iteration=st.iteration, samples=st.samples, wall_s=round(st.wall_s, 2),
@@ -415,7 +415,9 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                                     gen_seed=int(torch.randint(2**62, (1,), generator=gen))), ckpt_path)  # fmt: skip
             _write_log(log_path, st.log)
             _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
-        if cfg.snapshot_every_s > 0 and st.wall_s >= cfg.snapshot_every_s * (len(list((out / "snapshots").glob("*.policy"))) + 1):
+        # a snapshot each time the wall clock passes a multiple of the interval (whatever files a
+        # copied or resumed run folder already holds)
+        if cfg.snapshot_every_s > 0 and st.wall_s // cfg.snapshot_every_s > wall_before // cfg.snapshot_every_s:
             (out / "snapshots").mkdir(exist_ok=True)
             _save_policy(out / "snapshots" / f"{name}_{int(st.wall_s):05d}s.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
     if bar is not None:

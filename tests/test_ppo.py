@@ -170,3 +170,16 @@ def test_train_cli_rejects_a_step_size_that_is_not_positive(tmp_path, capsys):
 
     assert cli.main(["train", "--motion", "tpose", "--lr-actor", "0", "--out", str(tmp_path / "x")]) == 2
     assert "--lr-actor must be > 0" in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
+def test_a_copied_run_folder_resumes_its_snapshot_schedule(tmp_path):
+    """Snapshots come each time the wall clock passes a multiple of the interval: a run folder
+    copied without its snapshots (to branch a run) does not write a burst of them on resume."""
+    out = tmp_path / "tp"
+    ppo.train(EnvConfig(motion="tpose"), tiny_cfg(), out, progress=False)
+    ck = torch.load(out / "checkpoint.pt", weights_only=False)
+    ck["state"]["wall_s"] = 1000.5  # as if it had trained 1000 s, with snapshots every 100 s deleted
+    torch.save(ck, out / "checkpoint.pt")
+    ppo.train(EnvConfig(motion="tpose"), tiny_cfg(samples=4 * 8 * 16, snapshot_every_s=100.0), out, progress=False)
+    assert not (out / "snapshots").exists() or not list((out / "snapshots").glob("*.policy"))
+    assert ppo.load_log(out / "log.csv")[-1]["wall_s"] < 1100  # no multiple of 100 s was passed
