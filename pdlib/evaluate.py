@@ -132,9 +132,10 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
 
 def _count_causes(causes: dict, info: dict, falls: np.ndarray, contact_bodies: list):
     """Add, for the characters ``falls`` (bool) that fell this step, what ended them."""
-    flags = [("diverged", info["diverged"]), ("root_height", info.get("low"))]
-    flags += [(b, info["touched"][:, j]) for j, b in enumerate(contact_bodies)] if "touched" in info else []
-    for name, flag in flags:
+    flags = {"diverged": info["diverged"], "root_height": info.get("low")}
+    if "touched" in info:  # (N, len(contact_bodies)) -> one flag per body
+        flags.update(zip(contact_bodies, info["touched"].T))
+    for name, flag in flags.items():
         k = int((falls & flag).sum()) if flag is not None else 0
         if k:
             causes[name] = causes.get(name, 0) + k
