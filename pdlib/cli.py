@@ -258,7 +258,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         cnp = "base/tpose"
     env_cfg = env.EnvConfig(motion=args.motion, morph=args.morph, terrain=args.terrain, reward=args.reward,
                             pose_reward=args.pose_reward, fall_height=args.fall_height,
-                            max_root_drift=args.max_root_drift, max_pose_error=args.max_pose_error)  # fmt: skip
+                            max_root_drift=args.max_root_drift, max_pose_error=args.max_pose_error,
+                            max_trunk_drop=args.max_trunk_drop)  # fmt: skip
     cfg = ppo.PPOConfig(samples=parse_samples(args.samples), seed=args.seed, arch=args.arch,
                         num_envs=args.num_envs, cnp_lambda=args.cnp_lambda if cnp else 0.0, cnp_recentre=args.cnp_recentre,
                         cnp_decoupled=not args.cnp_in_adam,
@@ -293,6 +294,9 @@ def _add_train(sub) -> None:
     p.add_argument("--max-pose-error", type=float, default=None, metavar="M",
                    help="also end a training episode when the pose error (the evaluation's tracking error) "
                         "exceeds M metres (evaluation never does)")
+    p.add_argument("--max-trunk-drop", type=float, default=None, metavar="M",
+                   help="also end a training episode when the root, chest or neck is M metres below the "
+                        "reference's height for it (tried for cartwheel; evaluation never does)")
     p.add_argument("--samples", default="20M", help="environment steps, e.g. 500k, 20M")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--arch", default="compact", choices=["compact", "big"])

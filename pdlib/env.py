@@ -25,7 +25,8 @@ body other than the feet touches the ground (hands allowed for motions that need
 floor motions crawl, roll and getups no contact ends an episode) or when the root falls more than
 ``fall_height`` below the reference (and, if ``max_root_drift`` is set, when the root strays that
 far from the reference path; if ``max_pose_error`` is set, when the pose strays that far from the
-reference's, see :func:`pose_error`), and are truncated at ``episode_seconds``.
+reference's, see :func:`pose_error`; if ``max_trunk_drop`` is set, when the root, chest or neck sinks
+that far below the reference's height for it), and are truncated at ``episode_seconds``.
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ OBS_DIM = 223
 OBS_DIM_PHASE = 225
 ACT_DIM = C.NUM_DOF
 CONTROL_HZ = 30.0
+TRUNK_BODIES = [C.BODY_NAMES.index(b) for b in ("root", "chest", "neck")]
+"""body indices that ``max_trunk_drop`` watches"""
 KEY_BODIES = ("right_wrist", "left_wrist", "right_ankle", "left_ankle")  # end effectors
 
 ####################################################################################################
@@ -87,6 +90,12 @@ class EnvConfig:
     heading frame: the evaluation's tracking error) beyond which an episode also ends (a training
     curriculum, as the body-distance terminations of UHC and PHC: a policy that survives in a
     crouch while the clip stands up is cut off). ``None``: off, as in evaluation"""
+    max_trunk_drop: float | None = None
+    """metres by which the root, chest or neck (``TRUNK_BODIES``) may sink below the reference's
+    height for that body (above the ground under the root) before an episode also ends (a training
+    curriculum for the cartwheel: a policy that lands on hands and feet and stays there while the
+    clip stands up has its neck 0.5-0.9 m below the reference's; the hands-allowed contact rule
+    and the root's ``fall_height`` let that crouch live). ``None``: off, as in evaluation"""
     init_noise: float = 0.0
     """std of Gaussian noise added to the start pose's hinge angles (radians) and, times 10,
     to its joint velocities (rad/s); evaluation uses it so seeded rollouts differ"""
@@ -323,6 +332,8 @@ class ImitationEnv:
             raise ValueError(f"max_root_drift must be > 0 metres or None (off), got {cfg.max_root_drift}")
         if cfg.max_pose_error is not None and not cfg.max_pose_error > 0:
             raise ValueError(f"max_pose_error must be > 0 metres or None (off), got {cfg.max_pose_error}")
+        if cfg.max_trunk_drop is not None and not cfg.max_trunk_drop > 0:
+            raise ValueError(f"max_trunk_drop must be > 0 metres or None (off), got {cfg.max_trunk_drop}")
         if not 1 <= cfg.substeps <= 40:
             raise ValueError(f"substeps must be in [1, 40], got {cfg.substeps}")
         self.cfg = cfg
@@ -559,6 +570,10 @@ class ImitationEnv:
                 err = pose_error(pos, quat, self._ref("pos", idx), self._ref("quat", idx))
                 info["strayed"] = err > self.cfg.max_pose_error
                 fell |= info["strayed"]
+            if self.cfg.max_trunk_drop is not None:
+                drop = self._ref("pos", idx)[:, TRUNK_BODIES, 2] - (np.nan_to_num(pos[:, TRUNK_BODIES, 2]) - ground[:, None])
+                info["sank"] = (drop > self.cfg.max_trunk_drop).any(axis=1)
+                fell |= info["sank"]
         ref_len = np.array([len(r.qpos) for r in self._ref_of_env])
         truncated = ~fell & ((self.t_idx >= self.episode_steps) | (idx >= ref_len - 1))
         done = fell | truncated

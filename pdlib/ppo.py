@@ -436,7 +436,7 @@ def _save_policy(path, actor, env_cfg: EnvConfig, cfg: PPOConfig, st: TrainState
         name=Path(path).stem, motion=env_cfg.motion, morphology=dataclasses.asdict(morph), terrain=terr.to_dict(),
         reward=env_cfg.reward, substeps=env_cfg.substeps, pose_reward=env_cfg.pose_reward,
         fall_height=env_cfg.fall_height, max_root_drift=env_cfg.max_root_drift,  # training-only terminations
-        max_pose_error=env_cfg.max_pose_error,
+        max_pose_error=env_cfg.max_pose_error, max_trunk_drop=env_cfg.max_trunk_drop,
         cnp=cnp_name, cnp_lambda=cfg.cnp_lambda if cnp_name else 0.0,
         seed=cfg.seed, samples=st.samples, iterations=st.iteration, wall_s=round(st.wall_s, 1),
         ppo={k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},

@@ -53,6 +53,7 @@ def test_train_flags_choose_how_the_cnp_term_is_applied():
     assert a.cnp_recentre == "auto" and a.cnp_in_adam is False  # decoupled step by default
     a = p.parse_args(["train", "--out", "x", "--cnp-in-adam", "--cnp-recentre", "never"])
     assert a.cnp_in_adam and a.cnp_recentre == "never"
-    assert a.fall_height == 0.5 and a.max_root_drift is None and a.max_pose_error is None  # the evaluation's terminations
-    a = p.parse_args(["train", "--out", "x", "--fall-height", "0.25", "--max-root-drift", "0.75", "--max-pose-error", "0.4"])
-    assert a.fall_height == 0.25 and a.max_root_drift == 0.75 and a.max_pose_error == 0.4
+    assert a.fall_height == 0.5 and a.max_root_drift is None and a.max_pose_error is None and a.max_trunk_drop is None  # the evaluation's terminations
+    a = p.parse_args(["train", "--out", "x", "--fall-height", "0.25", "--max-root-drift", "0.75", "--max-pose-error", "0.4",
+                      "--max-trunk-drop", "0.4"])
+    assert a.fall_height == 0.25 and a.max_root_drift == 0.75 and a.max_pose_error == 0.4 and a.max_trunk_drop == 0.4

@@ -190,6 +190,35 @@ def test_tracking_terminations(field, flag):
             ImitationEnv(EnvConfig(motion="walk", num_envs=1, **bad))
 
 
+def test_trunk_drop_ends_episodes_whose_trunk_sinks_below_the_reference():
+    """max_trunk_drop flags exactly the characters whose root, chest or neck is more than the limit
+    below the reference's (flat ground: heights are world z); loose limits and None never fire."""
+    from pdlib.env import TRUNK_BODIES
+
+    def run(limit, n=10):
+        env = ImitationEnv(EnvConfig(motion="cartwheel", num_envs=8, nthread=1, max_trunk_drop=limit))
+        env.reset(seed=0)
+        out = []
+        for _ in range(n):
+            _, _, term, _, info = env.step(env._ref("qpos", env.start_idx + env.t_idx + 1)[:, 7:])
+            sp = env.step_poses
+            drop = (sp["ref_pos"][:, TRUNK_BODIES, 2] - sp["pos"][:, TRUNK_BODIES, 2]).max(axis=1)
+            out.append((term.copy(), info.get("sank", np.zeros(8, bool)), drop))
+        env.close()
+        return out
+
+    flags = np.array([f for _, f, _ in run(0.3)] + [f for _, f, _ in run(None)])
+    assert not flags.any()  # tracking the clip keeps the trunk within 0.3 m; None: off
+    steps = run(0.01)
+    fired = np.array([f for _, f, _ in steps])
+    assert fired.any() and not fired.all()  # a centimetre: some characters sink that far, some not
+    for term, flag, drop in steps:
+        assert np.array_equal(flag, drop > 0.01) and term[flag].all()
+    for bad in (0.0, -1.0):
+        with pytest.raises(ValueError, match="max_trunk_drop must be > 0"):
+            ImitationEnv(EnvConfig(motion="walk", num_envs=1, max_trunk_drop=bad))
+
+
 def test_rotation_pose_reward_ignores_how_a_ball_joint_splits_over_its_hinges():
     """At gimbal lock (xzy with z = -pi/2) x and y turn about the same axis: (x + d, z, y - d)
     is the same shoulder rotation. The 'rotation' pose term sees no error; the hinge term does."""

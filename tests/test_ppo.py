@@ -112,15 +112,17 @@ def test_two_iteration_smoke(tmp_path):
     assert [r["diverged"] for r in log] == [0, 0]  # characters whose simulation blew up, per iteration
     assert np.isfinite(pol.theta).all()
     # fine-tune from it as CNP: the actor starts at theta_cnp, the CNP term is active
-    walk_cfg = EnvConfig(motion="walk", fall_height=0.25, max_root_drift=0.75, max_pose_error=0.4)  # training-only terminations
+    walk_cfg = EnvConfig(motion="walk", fall_height=0.25, max_root_drift=0.75, max_pose_error=0.4,
+                         max_trunk_drop=0.4)  # training-only terminations
     path2 = ppo.train(walk_cfg, tiny_cfg(), tmp_path / "walk", cnp=path, progress=False)
     pol2 = P.load(path2)
     assert pol2.meta["cnp"] == "tpose" and pol2.meta["cnp_lambda"] == 0.02
     assert pol2.meta["fall_height"] == 0.25 and pol2.meta["max_root_drift"] == 0.75 and pol2.meta["max_pose_error"] == 0.4
+    assert pol2.meta["max_trunk_drop"] == 0.4
     from pdlib.evaluate import env_config_for
 
     ev = env_config_for(pol2)  # evaluation keeps one definition of a fall for every policy
-    assert ev.fall_height == 0.5 and ev.max_root_drift is None and ev.max_pose_error is None
+    assert ev.fall_height == 0.5 and ev.max_root_drift is None and ev.max_pose_error is None and ev.max_trunk_drop is None
     log2 = ppo.load_log(tmp_path / "walk" / "log.csv")
     # the anchor is the CNP with its output bias re-centred on the walk (another motion), so
     # theta's distance to the anchor is at least that of the other 33,952 numbers
