@@ -126,10 +126,11 @@ def quality_curve(rows_by_run: dict, title: str = "walk from the T-pose CNP", ta
     legend_rows = (len(rows_by_run) + 2) // 2
     height = 3.2 + 0.2 * legend_rows
     fig, ax = plt.subplots(1, 2, figsize=(11, height))
-    for label, rows in rows_by_run.items():
+    colours = plt.get_cmap("tab10" if len(rows_by_run) <= 10 else "tab20").colors  # no colour twice
+    for (label, rows), c in zip(rows_by_run.items(), colours * 2):
         t = [r["wall_s"] / 60 for r in rows]
-        ax[0].plot(t, [r["tracking_error"] for r in rows], "o-", label=label)
-        ax[1].plot(t, [r["fall_rate"] for r in rows], "o-")
+        ax[0].plot(t, [r["tracking_error"] for r in rows], "o-", color=c, label=label)
+        ax[1].plot(t, [r["fall_rate"] for r in rows], "o-", color=c)
     if target is not None:
         ax[0].axhline(target[0], color="0.5", ls="--", lw=1, label=f"target: {target[0]:.2f} m, {100 * target[1]:g} % falls")
         ax[1].axhline(target[1], color="0.5", ls="--", lw=1)

@@ -153,8 +153,8 @@ HARD_CURVES_FILE = "hard_motions.curves.json"
 
 def hard_motion_curves(profile: str) -> list[Path]:
     """``figures/dance_cartwheel_quality_vs_wall.png``: the dance_a and cartwheel runs from the
-    T-pose CNP, as the walk's curves (the cartwheel's low fall rates come with 0.5 m of error: it
-    swings its legs over its hands but does not come back up, and stays crouched; see README)."""
+    T-pose CNP, as the walk's curves (the cartwheel's early low fall rates come with 0.5 m of
+    error, a crouch on hands and feet; the shipped lineage ends it with ``max_trunk_drop``; see README)."""
     return _curves_figure(HARD_CURVES_FILE, "dance_cartwheel_quality_vs_wall",
                           "dance_a and cartwheel from the T-pose CNP: quality against wall time (2 cores)", target=None)
 
@@ -162,7 +162,7 @@ def hard_motion_curves(profile: str) -> list[Path]:
 def hard_motion_videos(profile: str) -> list[Path]:
     """``figures/policy_<motion>.mp4``: the shipped dance_a and cartwheel policies (left) beside
     their clips (right), from the same start frame, so that one sees how far from the clip they
-    are (the README's numbers: they are shipped as the best attempts so far, not as imitations)."""
+    are (the README's numbers: dance_a is the best attempt so far, the cartwheel imitates its clip)."""
     from pdlib import render
     from pdlib import policy as P
 

@@ -23,13 +23,13 @@ def test_shipped_tpose_holds_and_fails_on_walk():
     assert set(causes) <= {"root_height", "diverged", *C.BODY_NAMES} and "left_ankle" not in causes
 
 
-SHIPPED_FROM_TPOSE = ("walk", "run", "dance_a", "cartwheel")  # the last two: best attempts, not imitations (README)
+SHIPPED_FROM_TPOSE = ("walk", "run", "dance_a", "cartwheel")  # dance_a: best attempt, not an imitation (README)
 
 
 def test_shipped_policy_set_descends_from_the_tpose_cnp():
     """The starting policy-set (issue 3): the T-pose CNP and, from it, four motions on A, each
     with its log and a 256-rollout evaluation in its metadata; each falls in fewer than half of
-    its rollouts (dance_a and cartwheel: best attempts, see README; their numbers are stored)."""
+    its rollouts (dance_a: the best attempt, see README; the numbers are stored)."""
     base = P.shipped_policies_dir() / "base"
     tpose = P.load(base / "tpose.policy")
     assert tpose.meta["cnp"] is None and tpose.motion == "tpose"
