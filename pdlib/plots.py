@@ -126,7 +126,7 @@ def quality_curve(rows_by_run: dict, title: str = "walk from the T-pose CNP", ta
     legend_rows = (len(rows_by_run) + 2) // 2
     height = 3.2 + 0.2 * legend_rows
     fig, ax = plt.subplots(1, 2, figsize=(11, height))
-    colours = plt.get_cmap("tab10" if len(rows_by_run) <= 10 else "tab20").colors  # no colour twice
+    colours = plt.get_cmap("tab10" if len(rows_by_run) <= 10 else "tab20").colors  # no colour twice (up to 20 runs)
     for (label, rows), c in zip(rows_by_run.items(), colours * 2):
         t = [r["wall_s"] / 60 for r in rows]
         ax[0].plot(t, [r["tracking_error"] for r in rows], "o-", color=c, label=label)
