@@ -328,12 +328,10 @@ class ImitationEnv:
             raise ValueError(f"pose_reward must be 'hinge' or 'rotation', got {cfg.pose_reward!r}")
         if not cfg.fall_height > 0:
             raise ValueError(f"fall_height must be > 0 metres, got {cfg.fall_height}")
-        if cfg.max_root_drift is not None and not cfg.max_root_drift > 0:
-            raise ValueError(f"max_root_drift must be > 0 metres or None (off), got {cfg.max_root_drift}")
-        if cfg.max_pose_error is not None and not cfg.max_pose_error > 0:
-            raise ValueError(f"max_pose_error must be > 0 metres or None (off), got {cfg.max_pose_error}")
-        if cfg.max_trunk_drop is not None and not cfg.max_trunk_drop > 0:
-            raise ValueError(f"max_trunk_drop must be > 0 metres or None (off), got {cfg.max_trunk_drop}")
+        for name in ("max_root_drift", "max_pose_error", "max_trunk_drop"):  # training-only limits
+            v = getattr(cfg, name)
+            if v is not None and not v > 0:
+                raise ValueError(f"{name} must be > 0 metres or None (off), got {v}")
         if not 1 <= cfg.substeps <= 40:
             raise ValueError(f"substeps must be in [1, 40], got {cfg.substeps}")
         self.cfg = cfg
@@ -571,7 +569,7 @@ class ImitationEnv:
                 info["strayed"] = err > self.cfg.max_pose_error
                 fell |= info["strayed"]
             if self.cfg.max_trunk_drop is not None:
-                drop = self._ref("pos", idx)[:, TRUNK_BODIES, 2] - (np.nan_to_num(pos[:, TRUNK_BODIES, 2]) - ground[:, None])
+                drop = self._ref("pos", idx)[:, TRUNK_BODIES, 2] - (pos[:, TRUNK_BODIES, 2] - ground[:, None])
                 info["sank"] = (drop > self.cfg.max_trunk_drop).any(axis=1)
                 fell |= info["sank"]
         ref_len = np.array([len(r.qpos) for r in self._ref_of_env])
