@@ -388,6 +388,42 @@ def _add_curve(sub) -> None:
     p.set_defaults(func=_cmd_curve)
 
 
+####################################################################################################
+# policy: check and upgrade policy files (pdlib.policy)
+####################################################################################################
+
+
+def _cmd_policy(args: argparse.Namespace) -> int:
+    import warnings
+
+    from pdlib import policy
+
+    for f in args.files:
+        path = policy.resolve(f)
+        if args.policy_command == "upgrade":
+            print(f"{path}: {'upgraded to' if policy.upgrade(path) else 'already'} format version {policy.VERSION}")
+        else:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", policy.UncheckedMetadataWarning)
+                pol = policy.load(path)
+            m = pol.meta
+            note = " (metadata unchecked: run `pdlib policy upgrade`)" if caught else ""
+            print(f"{path}: ok, format {m['format_version']}{note}; {m.get('motion', '?')} on "
+                  f"{m.get('name', path.stem)}, {m['num_params']} parameters, obs {m['obs_dim']}, "
+                  f"sha256 {policy.file_sha256(path)[:12]}")  # fmt: skip
+    return 0
+
+
+def _add_policy(sub) -> None:
+    p = sub.add_parser("policy", help="check or upgrade policy files")
+    psub = p.add_subparsers(dest="policy_command", required=True)
+    for name, text in (("check", "load each file and check every byte and field (exit 2 on the first bad one)"),
+                       ("upgrade", "rewrite version-1 files as version 2 (metadata covered by the checksum)")):  # fmt: skip
+        q = psub.add_parser(name, help=text)
+        q.add_argument("files", nargs="+", help="policy files or shipped names (base/walk)")
+        q.set_defaults(func=_cmd_policy)
+
+
 def _bench_sim(args: argparse.Namespace) -> dict:
     from pdlib import bench
 
@@ -401,7 +437,7 @@ BENCH_TARGETS["sim"] = _bench_sim
 # entry point
 ####################################################################################################
 
-COMMANDS = [_add_info, _add_reproduce, _add_train, _add_eval, _add_curve, _add_bench, _add_dm]
+COMMANDS = [_add_info, _add_reproduce, _add_train, _add_eval, _add_curve, _add_policy, _add_bench, _add_dm]
 
 
 def build_parser() -> argparse.ArgumentParser:

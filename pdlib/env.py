@@ -7,6 +7,15 @@ Physics (chosen by measurement, see README "Simulation speed"):
 * all N characters are stepped in C by ``mujoco.rollout`` on a thread pool over every core;
   body poses, velocities and ground contacts come back as sensor data, so no per-character
   Python runs between control steps.
+* MuJoCo evaluates sensors inside ``mj_step`` *before* it integrates, so the sensor data of the
+  last substep describe the state one substep (1/150 s) earlier. After the substeps each step
+  therefore makes one more batched ``mujoco.rollout`` call of a *sensing* copy of each model
+  (timestep 0, contacts and constraints off): it integrates nothing and returns the sensors of the
+  state at the end of the step, so observation, reward and termination all describe that state
+  (tested against a fresh ``mj_forward``). It costs about a tenth of the 5 substeps (measured,
+  128 walk characters on 2 cores: 1.05 ms against 10.7 ms). Ground contacts are the exception:
+  a step ends on a contact seen in any of the states it integrated from (substep starts), so a
+  contact made in the very last substep ends the next step.
 
 Observation (paper Sec. 3.2: "the same 223-dimensional state representation as AMP"), all in
 the root's *heading frame* (rotated about z so that the root faces +x)::
@@ -31,6 +40,7 @@ that far below the reference's height for it), and are truncated at ``episode_se
 
 from __future__ import annotations
 
+import copy
 import os
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -203,12 +213,13 @@ def heading_inverse(q_root: np.ndarray) -> np.ndarray:
 
 def observe(pos, quat, linvel, angvel, ground) -> np.ndarray:
     """The 223 numbers from body states (N, 15, 3|4) and the ground height under the root (N,)."""
-    Rh = heading_inverse(quat[:, 0])  # (N, 3, 3)
-    rel = np.einsum("nij,nbj->nbi", Rh, pos[:, 1:] - pos[:, :1])  # (N, 14, 3)
-    mats = np.einsum("nij,nbjk->nbik", Rh, quat_to_mat(quat))  # (N, 15, 3, 3)
-    tan_norm = np.concatenate([mats[..., :, 0], mats[..., :, 2]], axis=-1)  # (N, 15, 6)
-    lv = np.einsum("nij,nbj->nbi", Rh, linvel)  # (N, 15, 3)
-    av = np.einsum("nij,nbj->nbi", Rh, angvel)  # (N, 15, 3)
+    RhT = heading_inverse(quat[:, 0]).transpose(0, 2, 1)  # (N, 3, 3): row vectors times Rh^T
+    rel = (pos[:, 1:] - pos[:, :1]) @ RhT  # (N, 14, 3)
+    mats = quat_to_mat(quat)  # (N, 15, 3, 3)
+    # tangent (x axis) and normal (z axis) columns of each body's rotation, in the heading frame
+    tan_norm = np.concatenate([mats[..., :, 0] @ RhT, mats[..., :, 2] @ RhT], axis=-1)  # (N, 15, 6)
+    lv = linvel @ RhT  # (N, 15, 3)
+    av = angvel @ RhT  # (N, 15, 3)
     n = len(pos)
     height = (pos[:, 0, 2] - ground)[:, None]  # (N, 1)
     return np.concatenate(
@@ -280,7 +291,9 @@ def build_reference(clip: M.MotionClip, morph, episode_steps: int) -> Reference:
         mujoco.mj_comVel(m, d)
         pos[j], quat[j] = d.xpos[1:], d.xquat[1:]
         for b in range(1, 16):
-            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, b, res, 0)
+            # at the body frame's origin (mjOBJ_XBODY), as the framelinvel sensors of the
+            # simulator: the reference goes through the same observation function
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, b, res, 0)
             ang[j, b - 1], lin[j, b - 1] = res[:3], res[3:]
     obs = observe(pos, quat, lin, ang, np.zeros(J))
     phase = (t % clip.duration) / clip.duration if clip.duration > 0 else np.zeros(J)
@@ -358,6 +371,15 @@ class ImitationEnv:
                 clip = load_reference_clip(cfg.motion, morph)
                 self._refs[morph] = build_reference(clip, morph, self.episode_steps)
         self.models = [self._models[(m, t)] for m, t in zip(self.morphs, self.terrains)]
+        # sensing copies: timestep 0 (nothing moves), contacts and constraints off; one rollout
+        # step of these returns the sensors of the current state (see the module docstring)
+        self._sense_models = {}
+        for key, mm in self._models.items():
+            ms = copy.deepcopy(mm)
+            ms.opt.timestep = 0.0
+            ms.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+            self._sense_models[key] = ms
+        self.sense_models = [self._sense_models[(m, t)] for m, t in zip(self.morphs, self.terrains)]
         sizes = {(mm.nq, mm.nv, mm.nu, mm.nsensordata, mm.nhfielddata, mm.ngeom) for mm in self._models.values()}
         if len(sizes) != 1:
             raise ValueError("all environments must share one model layout: do not mix flat and rough "
@@ -374,6 +396,9 @@ class ImitationEnv:
         self._out_state = np.zeros((N, cfg.substeps, self.nstate))
         self._out_sens = np.zeros((N, cfg.substeps, m0.nsensordata))
         self._ctrl = np.zeros((N, cfg.substeps, m0.nu))  # zero-order hold over the substeps
+        self._sense_state = np.zeros((N, 1, self.nstate))
+        self._sense_sens = np.zeros((N, 1, m0.nsensordata))
+        self._sense_ctrl = np.zeros((N, 1, m0.nu))
         self._ref_of_env = [self._refs[m] for m in self.morphs]
         self._mean_pose = {m: mean_pose(r.qpos[:, 7:]) for m, r in self._refs.items()}
         self._same_ref = len(self._refs) == 1
@@ -448,6 +473,13 @@ class ImitationEnv:
             self.rng = np.random.default_rng(seed)
         self._reset_envs(np.arange(self.num_envs))
         return self._observe(self._last_sens)
+
+    def sense(self) -> np.ndarray:
+        """(N, nsensordata) sensors of every character's current state, by one zero-length
+        rollout step of the sensing models (no contacts: the contact columns read 0)."""
+        self._pool.rollout(self.sense_models, self._datas, self._state, self._sense_ctrl, nstep=1,
+                           state=self._sense_state, sensordata=self._sense_sens, skip_checks=True)  # fmt: skip
+        return self._sense_sens[:, 0]
 
     # ------------------------------------------------------------------------------------------
     def _split(self, sens: np.ndarray):
@@ -531,7 +563,7 @@ class ImitationEnv:
                            state=self._out_state, sensordata=self._out_sens, skip_checks=True)  # fmt: skip
         t_before = self._state[:, 0].copy()
         self._state[:] = self._out_state[:, -1]
-        sens = self._out_sens[:, -1]
+        sens = self.sense()
         # MuJoCo resets a diverged simulation (NaN/huge accelerations) to the model's default
         # state, time 0: a time that did not advance by one control step is such a reset
         diverged = np.abs(self._state[:, 0] - t_before - self.cfg.substeps * self.timestep) > 0.5 * self.timestep

@@ -62,6 +62,11 @@ def available_clips() -> list[str]:
     return sorted(p.stem.removeprefix("humanoid3d_") for p in motions_dir().glob("humanoid3d_*.txt"))
 
 
+def known_motions() -> list[str]:
+    """Every motion name a policy may imitate: the clips found and ``"tpose"`` (the CNP's)."""
+    return available_clips() + ["tpose"]
+
+
 def _quat_yup_to_zup(q: np.ndarray) -> np.ndarray:
     """(..., 4) wxyz: conjugate by the +90 deg rotation about x: (w, x, y, z) -> (w, x, -z, y)."""
     return np.stack([q[..., 0], q[..., 1], -q[..., 3], q[..., 2]], axis=-1)

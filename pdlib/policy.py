@@ -10,22 +10,31 @@ running input standardisation (about 770k numbers); the compact one has 128 and 
 (``pi.0.weight (128, D_obs)``, ``pi.0.bias``, ``pi.2.weight (32, 128)``, ``pi.2.bias``,
 ``pi.4.weight (28, 32)``, ``pi.4.bias``), each weight row-major.
 
-A policy file is one binary file::
+A policy file is one binary file (format version 2)::
 
-    b"PDLIBPOL" | uint32 version | uint64 n_json | JSON metadata (utf-8) | float32 arrays
+    b"PDLIBPOL" | uint32 version | uint64 n_json | JSON metadata (utf-8) | float32 arrays | SHA-256
 
-The JSON names the architecture, the arrays (name, size) and their SHA-256, and carries the
-motion, morphology, terrain, CNP id, lambda, seed, samples, wall time, pdlib version and
-metrics. Writes are atomic (a temp file, then rename); :func:`load` checks everything and
-raises :class:`PolicyFileError` on a corrupt, truncated or mismatched file.
+The last 32 bytes are the SHA-256 of every byte before them: header, metadata and weights, i.e.
+everything that decides behaviour (the motion, body, terrain and ``substeps`` the policy is
+evaluated with come from the metadata). The JSON names the architecture and the arrays (name,
+size, and their own SHA-256), and carries the motion, morphology, terrain, CNP id, lambda, seed,
+samples, wall time, pdlib version, the training recipe and metrics; :func:`validate_meta` checks
+it against :data:`META_SCHEMA` (types, ranges, known keys). Writes are atomic (a temp file, then
+rename); :func:`load` raises :class:`PolicyFileError`, naming the field, on a corrupt, truncated,
+malformed or mismatched file.
+
+Version-1 files (no checksum over the metadata) still load, their weights checked as before,
+with a :class:`UncheckedMetadataWarning`; ``pdlib policy upgrade FILE...`` rewrites them.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import struct
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,7 +43,9 @@ import torch
 from torch import nn
 
 MAGIC = b"PDLIBPOL"
-VERSION = 1
+VERSION = 2
+READABLE_VERSIONS = (1, 2)
+DIGEST_BYTES = 32  # the SHA-256 trailer of a version-2 file
 ACT_DIM = 28
 
 ####################################################################################################
@@ -96,6 +107,15 @@ class MLPActor(nn.Module):
     def layout(self) -> list[tuple[str, tuple[int, ...]]]:
         """``[(name, shape), ...]`` of the parameters, in theta's order."""
         return [(n, tuple(p.shape)) for n, p in self.named_parameters()]
+
+    @staticmethod
+    def layout_of(obs_dim: int, hidden, act_dim: int = ACT_DIM) -> list[tuple[str, tuple[int, ...]]]:
+        """The :meth:`layout` of an actor with these sizes, without building it."""
+        out, d, k = [], obs_dim, 0
+        for h in list(hidden) + [act_dim]:
+            out += [(f"pi.{k}.weight", (h, d)), (f"pi.{k}.bias", (h,))]
+            d, k = h, k + 2
+        return out
 
     def num_params(self) -> int:
         return sum(p.numel() for p in self.parameters())
@@ -166,6 +186,196 @@ class PolicyFileError(ValueError):
     """A policy file that is corrupt, truncated, or does not match what was asked for."""
 
 
+class UncheckedMetadataWarning(UserWarning):
+    """A version-1 policy file: its weights are checked, its metadata is not."""
+
+
+####################################################################################################
+# Metadata schema
+####################################################################################################
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_num(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _pos_int(v):
+    return None if _is_int(v) and v > 0 else "a positive integer"
+
+
+def _nonneg_int(v):
+    return None if _is_int(v) and v >= 0 else "an integer >= 0"
+
+
+def _pos_num(v):
+    return None if _is_num(v) and v > 0 else "a finite number > 0"
+
+
+def _nonneg_num(v):
+    return None if _is_num(v) and v >= 0 else "a finite number >= 0"
+
+
+def _opt_pos_num(v):
+    return None if v is None or (_is_num(v) and v > 0) else "null or a finite number > 0"
+
+
+def _str(v):
+    return None if isinstance(v, str) else "a string"
+
+
+def _opt_str(v):
+    return None if v is None or isinstance(v, str) else "null or a string"
+
+
+def _dict(v):
+    return None if isinstance(v, dict) else "an object"
+
+
+def _one_of(*choices):
+    return lambda v: None if v in choices else f"one of {list(choices)}"
+
+
+def _hidden(v):
+    return None if isinstance(v, list) and v and all(_is_int(h) and h > 0 for h in v) else "a list of positive integers"
+
+
+def _layout(v):
+    ok = isinstance(v, list) and all(
+        isinstance(r, list) and len(r) == 2 and isinstance(r[0], str) and isinstance(r[1], list)
+        and all(_is_int(d) and d > 0 for d in r[1]) for r in v)  # fmt: skip
+    return None if ok else "a list of [name, [positive sizes]]"
+
+
+def _arrays_field(v):
+    ok = isinstance(v, list) and v and all(
+        isinstance(r, list) and len(r) == 2 and r[0] in ("theta", "obs_mean", "obs_var") and _is_int(r[1]) and r[1] >= 0
+        for r in v) and len({r[0] for r in v}) == len(v) and v[0][0] == "theta"  # fmt: skip
+    return None if ok else "a list of [name, size] with theta first (names: theta, obs_mean, obs_var)"
+
+
+def _sha(v):
+    ok = isinstance(v, str) and len(v) == 64 and all(c in "0123456789abcdef" for c in v)
+    return None if ok else "64 lowercase hex digits"
+
+
+def _motion(v):
+    if not isinstance(v, str):
+        return "a string"
+    from pdlib import motion as M
+
+    known = M.known_motions()
+    return None if v in known else f"a known motion ({', '.join(known)})"
+
+
+def _morphology(v):
+    from pdlib.character import Morphology
+
+    if not isinstance(v, dict):
+        return "an object of the 10 body parameters"
+    unknown = sorted(set(v) - set(Morphology.names()))
+    if unknown:
+        return f"an object of the 10 body parameters (unknown key {unknown[0]!r})"
+    try:
+        Morphology(**v)
+    except (TypeError, ValueError) as e:
+        return f"a valid Morphology ({e})"
+    return None
+
+
+def _terrain(v):
+    from pdlib.terrain import Terrain
+
+    if not isinstance(v, dict):
+        return "an object {spatial_scale, depth, seed}"
+    unknown = sorted(set(v) - {"spatial_scale", "depth", "seed"})
+    if unknown:
+        return f"an object {{spatial_scale, depth, seed}} (unknown key {unknown[0]!r})"
+    if "seed" in v and not _is_int(v["seed"]):
+        return "a terrain whose seed is an integer"
+    if not all(_is_num(v.get(k, 0.0)) for k in ("spatial_scale", "depth")):
+        return "a terrain of finite numbers"
+    try:
+        Terrain(**v)
+    except (TypeError, ValueError) as e:
+        return f"a valid Terrain ({e})"
+    return None
+
+
+# key -> (required, check(value) -> None if valid, else what it must be)
+META_SCHEMA: dict = {
+    "format_version": (True, _pos_int), "pdlib_version": (False, _str),
+    "arch": (True, _one_of("compact", "big", "custom")), "obs_dim": (True, _pos_int), "hidden": (True, _hidden),
+    "act_dim": (True, _one_of(ACT_DIM)), "action_std": (True, _pos_num), "layout": (True, _layout),
+    "num_params": (True, _pos_int), "arrays": (True, _arrays_field), "sha256": (True, _sha),
+    "name": (False, _str), "motion": (False, _motion), "morphology": (False, _morphology),
+    "terrain": (False, _terrain), "reward": (False, _one_of("tracking", "amp")),
+    "pose_reward": (False, _one_of("hinge", "rotation")),
+    "substeps": (False, lambda v: None if _is_int(v) and 1 <= v <= 40 else "an integer in [1, 40]"),
+    "fall_height": (False, _pos_num), "max_root_drift": (False, _opt_pos_num),
+    "max_pose_error": (False, _opt_pos_num), "max_trunk_drop": (False, _opt_pos_num),
+    "cnp": (False, _opt_str), "cnp_lambda": (False, _nonneg_num), "seed": (False, _nonneg_int),
+    "samples": (False, _nonneg_int), "iterations": (False, _nonneg_int), "wall_s": (False, _nonneg_num),
+    "ppo": (False, _dict), "last_log": (False, _dict), "metrics": (False, _dict),
+    "recipe": (False, _dict), "set": (False, _dict), "generated": (False, _dict), "extra": (False, _dict),
+}  # fmt: skip
+"""Every key a policy file's metadata may hold. ``recipe``: the training options that made it
+(``pdlib train --recipe``); ``set``: its set and job; ``generated``: how a diffusion model sampled
+it; ``extra``: anything else a caller stores."""
+
+
+def validate_meta(meta, where: str = "policy file") -> dict:
+    """Check metadata against :data:`META_SCHEMA` and its internal consistency; returns it.
+
+    Raises :class:`PolicyFileError` naming the first field that is missing, unknown or invalid."""
+    if not isinstance(meta, dict):
+        raise PolicyFileError(f"{where}: metadata must be a JSON object, got {type(meta).__name__}")
+    for key in meta:
+        if key not in META_SCHEMA:
+            raise PolicyFileError(f"{where}: unknown metadata key {key!r} (known: {', '.join(sorted(META_SCHEMA))})")
+    for key, (required, check) in META_SCHEMA.items():
+        if key not in meta:
+            if required:
+                raise PolicyFileError(f"{where}: metadata field {key!r} is missing")
+            continue
+        problem = check(meta[key])
+        if problem is not None:
+            raise PolicyFileError(f"{where}: metadata field {key!r} must be {problem}, got {_short(meta[key])}")
+    # consistency: the layout is the one the architecture implies, sizes add up
+    expect = MLPActor.layout_of(meta["obs_dim"], meta["hidden"], meta["act_dim"])
+    if [[n, list(s)] for n, s in expect] != meta["layout"]:
+        raise PolicyFileError(f"{where}: metadata field 'layout' does not match obs_dim {meta['obs_dim']} and "
+                              f"hidden {meta['hidden']}")  # fmt: skip
+    n_theta = sum(math.prod(s) for _, s in expect)
+    if meta["num_params"] != n_theta:
+        raise PolicyFileError(f"{where}: metadata field 'num_params' is {meta['num_params']}, the layout has {n_theta}")
+    sizes = dict(meta["arrays"])
+    if sizes["theta"] != n_theta:
+        raise PolicyFileError(f"{where}: metadata field 'arrays' gives theta {sizes['theta']} numbers, "
+                              f"the layout has {n_theta}")  # fmt: skip
+    norm = {k for k in sizes if k != "theta"}
+    if norm and (norm != {"obs_mean", "obs_var"} or sizes["obs_mean"] != meta["obs_dim"] or sizes["obs_var"] != meta["obs_dim"]):
+        raise PolicyFileError(f"{where}: metadata field 'arrays': obs_mean and obs_var must both have obs_dim "
+                              f"({meta['obs_dim']}) numbers")  # fmt: skip
+    if meta["arch"] in ARCHS and tuple(meta["hidden"]) != ARCHS[meta["arch"]]:
+        raise PolicyFileError(f"{where}: metadata field 'hidden' is {meta['hidden']}, arch {meta['arch']!r} has "
+                              f"{list(ARCHS[meta['arch']])}")  # fmt: skip
+    if "reward" in meta:
+        want = 225 if meta["reward"] == "tracking" else 223
+        if meta["obs_dim"] != want:
+            raise PolicyFileError(f"{where}: metadata field 'obs_dim' is {meta['obs_dim']}, reward "
+                                  f"{meta['reward']!r} observes {want} numbers")  # fmt: skip
+    return meta
+
+
+def _short(v) -> str:
+    t = json.dumps(v, default=str)
+    return t if len(t) <= 60 else t[:57] + "..."
+
+
 @dataclass
 class Policy:
     """An actor and its metadata, as stored in a policy file."""
@@ -204,15 +414,36 @@ def save(path: str | Path, actor: MLPActor, meta: dict | None = None) -> Path:
         layout=[[n, list(s)] for n, s in actor.layout()], num_params=actor.num_params(),
         arrays=[[k, int(v.size)] for k, v in arrays.items()], sha256=hashlib.sha256(blob).hexdigest(),
     )  # fmt: skip
-    js = json.dumps(header, sort_keys=True, default=_json_default).encode()
+    header = json.loads(json.dumps(header, default=_json_default))  # plain JSON types, as load sees them
+    validate_meta(header, where=f"{path} (not written)")
+    js = json.dumps(header, sort_keys=True).encode()
     from pdlib.config import atomic_path
 
     path = Path(path)
+    body = MAGIC + struct.pack("<IQ", VERSION, len(js)) + js + blob
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        f.write(MAGIC + struct.pack("<IQ", VERSION, len(js)) + js + blob)
+        f.write(body + hashlib.sha256(body).digest())
         f.flush()
         os.fsync(f.fileno())
     return path
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 of a whole file (hex), as set manifests record it."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def upgrade(path: str | Path) -> bool:
+    """Rewrite a version-1 policy file as version 2 (weights and metadata unchanged, the whole
+    file now checksummed); returns False if it already was version 2."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UncheckedMetadataWarning)
+        meta, _ = _read(path)
+        if meta["format_version"] == VERSION:
+            return False
+        pol = load(path)
+    save(path, pol.actor, {k: v for k, v in pol.meta.items() if k != "format_version"})
+    return True
 
 
 def _json_default(o):
@@ -232,22 +463,39 @@ def _read(path: str | Path) -> tuple[dict, bytes]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no policy file at {path}")
-    raw = path.read_bytes()
+    return _parse(path.read_bytes(), path)
+
+
+def _parse(raw: bytes, path: str | Path = "<bytes>") -> tuple[dict, bytes]:
+    """(metadata, weight bytes) of a policy file's bytes, everything checked."""
     fix = f"{path} is not a valid pdlib policy file"
     if len(raw) < len(MAGIC) + 12 or raw[: len(MAGIC)] != MAGIC:
         raise PolicyFileError(f"{fix}: bad magic bytes (expected {MAGIC!r}); was it written by pdlib.policy.save?")
     version, n_json = struct.unpack("<IQ", raw[len(MAGIC) : len(MAGIC) + 12])
-    if version != VERSION:
-        raise PolicyFileError(f"{fix}: format version {version}, this pdlib reads version {VERSION}")
+    if version not in READABLE_VERSIONS:
+        raise PolicyFileError(f"{fix}: format version {version}, this pdlib reads versions {list(READABLE_VERSIONS)} "
+                              "(a newer pdlib wrote it? upgrade pdlib)")  # fmt: skip
     start = len(MAGIC) + 12
+    if version >= 2:  # the trailer covers every byte before it: check it before trusting any of them
+        if len(raw) < start + DIGEST_BYTES or hashlib.sha256(raw[:-DIGEST_BYTES]).digest() != raw[-DIGEST_BYTES:]:
+            raise PolicyFileError(f"{fix}: checksum mismatch, the file is corrupt or truncated (header, metadata "
+                                  "or weights); retrain it or copy it again (training checkpoints are kept separately)")  # fmt: skip
+        raw = raw[:-DIGEST_BYTES]
+    else:
+        warnings.warn(f"{path}: policy format version 1: its weights are checked but its metadata is not; "
+                      f"rewrite it with `pdlib policy upgrade {path}`", UncheckedMetadataWarning, stacklevel=3)  # fmt: skip
     if start + n_json > len(raw):
         raise PolicyFileError(f"{fix}: truncated inside the metadata ({len(raw)} bytes)")
     try:
         meta = json.loads(raw[start : start + n_json])
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
         raise PolicyFileError(f"{fix}: corrupt metadata ({e})") from e
+    validate_meta(meta, where=str(path))
+    if meta["format_version"] != version:
+        raise PolicyFileError(f"{path}: metadata field 'format_version' is {meta['format_version']}, the header "
+                              f"says {version}")  # fmt: skip
     blob = raw[start + n_json :]
-    expect = 4 * sum(n for _, n in meta.get("arrays", []))
+    expect = 4 * sum(n for _, n in meta["arrays"])
     if len(blob) != expect:
         raise PolicyFileError(f"{fix}: truncated or padded: {len(blob)} bytes of weights, expected {expect}; "
                               "re-save or retrain it (training checkpoints are kept separately)")  # fmt: skip
@@ -258,17 +506,23 @@ def _read(path: str | Path) -> tuple[dict, bytes]:
 
 def load(path: str | Path, expect: dict | None = None) -> Policy:
     """Read a policy file; ``expect`` (e.g. ``{"motion": "walk", "obs_dim": 225}``) must match."""
-    meta, blob = _read(path)
+    return loads(*_read(path), path=path, expect=expect)
+
+
+def loads(meta_or_raw, blob: bytes | None = None, path: str | Path = "<bytes>", expect: dict | None = None) -> Policy:
+    """A :class:`Policy` from a policy file's bytes (or from the checked ``(meta, blob)`` of
+    :func:`_parse`)."""
+    meta = meta_or_raw
+    if blob is None:
+        meta, blob = _parse(meta_or_raw, path)
     arrays, i = {}, 0
     for name, n in meta["arrays"]:
         arrays[name] = np.frombuffer(blob, dtype=np.float32, count=n, offset=4 * i).copy()
         i += n
     actor = MLPActor(meta["obs_dim"], tuple(meta["hidden"]), meta["act_dim"], normalize="obs_mean" in arrays,
-                     action_std=meta.get("action_std", 0.1))  # fmt: skip
-    if [[n, list(s)] for n, s in actor.layout()] != meta["layout"]:
-        raise PolicyFileError(f"{path}: layout in the file does not match its architecture")
-    if arrays["theta"].size != actor.num_params():
-        raise PolicyFileError(f"{path}: theta has {arrays['theta'].size} numbers, expected {actor.num_params()}")
+                     action_std=meta["action_std"])  # fmt: skip
+    if not all(np.isfinite(a).all() for a in arrays.values()):
+        raise PolicyFileError(f"{path}: the weights hold non-finite values")
     actor.set_theta(arrays["theta"])
     if actor.norm is not None:
         actor.norm.mean.copy_(torch.from_numpy(arrays["obs_mean"]))

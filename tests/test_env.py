@@ -254,3 +254,48 @@ def test_rotation_pose_reward_ignores_how_a_ball_joint_splits_over_its_hinges():
     assert (env.tracking_reward(sens, b, qvel, idx, np.zeros(5)) < env.tracking_reward(sens, a, qvel, idx, np.zeros(5))).all()
     with pytest.raises(ValueError, match="pose_reward"):
         ImitationEnv(EnvConfig(motion="walk", num_envs=1, pose_reward="quat"))
+
+
+def test_observation_describes_the_state_at_the_end_of_the_step():
+    """MuJoCo computes sensors before it integrates; the env must not hand out that stale data."""
+    import mujoco
+
+    env = ImitationEnv(EnvConfig(motion="walk", num_envs=8, seed=3))
+    env.reset(seed=3)
+    rng = np.random.default_rng(3)
+    for _ in range(12):
+        act = env.mean_pose()[None].repeat(8, 0) + 0.1 * rng.standard_normal((8, 28))
+        obs, *_ = env.step(act)
+    m, nq = env.models[0], env.models[0].nq
+    d = mujoco.MjData(m)
+    qpos, qvel = env.sim_state()
+    fresh = []
+    for i in range(8):
+        d.qpos[:], d.qvel[:] = qpos[i], qvel[i]
+        mujoco.mj_forward(m, d)
+        fresh.append(d.sensordata[: 15 * 13].copy())
+    fresh = np.array(fresh)
+    pos, quat = env.body_poses()
+    assert np.array_equal(pos, fresh.reshape(8, 15, 13)[..., :3])
+    want = env._observe(np.concatenate([fresh, np.zeros((8, m.nsensordata - 195))], axis=1))
+    np.testing.assert_array_equal(obs[:, :223], want[:, :223])
+
+
+def test_reference_observations_go_through_the_simulator_observation():
+    """AMP's 'real' data: the reference state observed exactly as the sensors observe a character."""
+    import mujoco
+
+    from pdlib import character as C
+    from pdlib.env import _sensor_xml, build_reference, load_reference_clip, observe
+
+    morph = C.get_morphology("D")
+    ref = build_reference(load_reference_clip("run", morph), morph, 30)
+    xml = C.build_mjcf(morph, None, 1 / 150).replace("</mujoco>", _sensor_xml([]) + "</mujoco>")
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    for j in (0, 7, 19):
+        d.qpos[:], d.qvel[:] = ref.qpos[j], ref.qvel[j]
+        mujoco.mj_forward(m, d)
+        b = d.sensordata.reshape(15, 13)[None]
+        o = observe(b[..., 0:3], b[..., 3:7], b[..., 7:10], b[..., 10:13], np.zeros(1))[0]
+        np.testing.assert_allclose(ref.obs[j], o, atol=1e-9)
