@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING
 
@@ -279,17 +280,71 @@ PRESET_NOTES = {
 
 
 def get_morphology(name_or_morph) -> Morphology:
-    """A preset by letter (``"A"``..``"J"``), an ``"A+X"`` midpoint, or a Morphology as is."""
+    """A body from the kit's body syntax, or a Morphology as is:
+
+    * a preset letter, ``"A"`` .. ``"J"``;
+    * a weighted blend of presets, ``"A+D"`` (the paper's midpoint "A+X") or ``"A+3D"`` (one part
+      A, three parts D: three quarters of the way from A to D); in general ``"wX+vY+..."`` with
+      non-negative weights, normalised to sum to 1;
+    * parameter values, ``"height=1.75,thigh=0.28"``: the others from A; the height fractions
+      not given are rescaled so that the five sum to 1 (``ValueError`` if they cannot be).
+    """
     if isinstance(name_or_morph, Morphology):
         return name_or_morph
-    key = str(name_or_morph).upper()
+    text = str(name_or_morph).strip()
+    key = text.upper()
     if key in PRESETS:
         return PRESETS[key]
+    if "=" in text:
+        return _from_values(text)
     if "+" in key:
-        a, b = key.split("+", 1)
-        if a in PRESETS and b in PRESETS:
-            return midpoint(PRESETS[a], PRESETS[b])
-    raise ValueError(f"unknown morphology {name_or_morph!r}: use one of {sorted(PRESETS)} or 'A+X'")
+        weights: dict[str, float] = {}
+        for term in key.split("+"):
+            m = re.fullmatch(r"\s*(\d+(?:\.\d+)?)?\s*\*?\s*([A-Z])\s*", term)
+            if not m or m.group(2) not in PRESETS:
+                raise ValueError(f"unknown morphology {name_or_morph!r}: term {term.strip()!r} is not a preset "
+                                 f"letter {sorted(PRESETS)} with an optional weight (e.g. 'A+3D')")  # fmt: skip
+            weights[m.group(2)] = weights.get(m.group(2), 0.0) + float(m.group(1) or 1.0)
+        total = sum(weights.values())
+        if not total > 0:
+            raise ValueError(f"morphology {name_or_morph!r}: the weights must not all be zero")
+        return Morphology.from_array(sum(w / total * PRESETS[k].to_array() for k, w in weights.items()))
+    raise ValueError(f"unknown morphology {name_or_morph!r}: use a preset letter {sorted(PRESETS)}, a blend "
+                     "such as 'A+D' or 'A+3D', or values such as 'height=1.75,thigh=0.28'")  # fmt: skip
+
+
+def _from_values(text: str) -> Morphology:
+    """``"height=1.75,thigh=0.28"`` -> a Morphology (see :func:`get_morphology`)."""
+    given: dict[str, float] = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        name, eq, value = part.partition("=")
+        name = name.strip()
+        if not eq or name not in Morphology.names():
+            raise ValueError(f"body {text!r}: {part!r} is not NAME=VALUE with NAME one of {', '.join(Morphology.names())}")
+        try:
+            v = float(value)
+        except ValueError:
+            raise ValueError(f"body {text!r}: {name}={value.strip()!r} is not a number") from None
+        lo, hi = Morphology.ranges()[name]
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise ValueError(f"body {text!r}: {name}={v:g} is out of range [{lo}, {hi}]")
+        given[name] = v
+    d = dataclasses.asdict(A)
+    d.update(given)
+    fixed = [k for k in FRACTIONS if k in given]
+    free = [k for k in FRACTIONS if k not in given]
+    rest = 1.0 - sum(given[k] for k in fixed)
+    if free:
+        if not rest > 0:
+            raise ValueError(f"body {text!r}: the fractions given ({', '.join(fixed)}) sum to {1 - rest:.3f}, "
+                             f"leaving nothing for {', '.join(free)}: they cannot be renormalised")  # fmt: skip
+        scale = rest / sum(A_frac for A_frac in (getattr(A, k) for k in free))
+        for k in free:
+            d[k] = getattr(A, k) * scale
+    try:
+        return Morphology(**d)
+    except ValueError as e:
+        raise ValueError(f"body {text!r}: after renormalising the fractions, {e}") from None
 
 
 ####################################################################################################

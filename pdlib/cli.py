@@ -101,15 +101,21 @@ def _add_bench(sub) -> None:
 
 
 def _dm_policy_set(args: argparse.Namespace, profile: str):
-    """The Policy-set to train on: a file written by PolicySet.save_npz, or the SYNTHETIC set."""
+    """The Policy-set to train on: a built set (its train split; several joined by commas), a
+    file written by PolicySet.save_npz, or the SYNTHETIC set."""
     from pdlib import policyset
 
-    if args.data != "synthetic":
+    if args.data.endswith(".npz"):
         return policyset.load_npz(args.data)
+    if args.data != "synthetic":
+        ps = policyset.load(args.data.split(","), split="train", max_fall_rate=args.max_fall_rate)
+        print(f"dm train: {ps.describe()} from {args.data} (train split"
+              + (f", fall rate <= {args.max_fall_rate}" if args.max_fall_rate is not None else "") + ")")
+        return ps
     n = args.n if args.n is not None else (8 if profile == "quick" else 40)
     ps = policyset.synthetic_policy_set(n, cond_kind=args.cond_kind, seed=args.seed)
     print(f"dm train: using a SYNTHETIC policy set ({n} policies, {args.cond_kind}); real policies come from "
-          "the training engine: pass --data FILE.npz")  # fmt: skip
+          "the set builder: pass --data walk_morph")  # fmt: skip
     return ps
 
 
@@ -178,7 +184,10 @@ def _add_dm(sub) -> None:
     common(t)
     t.add_argument("--size", choices=("tiny", "small", "paper"), default=None, help="DiT size (quick: tiny, full: small)")
     t.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
-    t.add_argument("--data", default="synthetic", help="'synthetic' or a PolicySet .npz file")
+    t.add_argument("--data", default="synthetic",
+                   help="a built set (walk_morph; several: walk_morph,walk_terrain), a PolicySet .npz file, or 'synthetic'")
+    t.add_argument("--max-fall-rate", type=float, default=None,
+                   help="leave out the set's policies that fell more often than this (e.g. 0.2)")
     t.add_argument("--n", type=int, default=None, help="synthetic policies (quick 8, full 40)")
     t.add_argument("--cond-kind", choices=("morph", "morph_terrain", "motion"), default="morph", help="synthetic set's condition")
     t.add_argument("--cond", choices=("scalar", "onehot", "pca", "none"), default=None, help="condition encoding")
@@ -248,7 +257,23 @@ def parse_samples(text: str) -> int:
     return n
 
 
-def _cmd_train(args: argparse.Namespace) -> int:
+# options of `pdlib train` that say where and how verbosely, not what is trained (not in a recipe)
+_NOT_RECIPE = ("command", "func", "out", "restart", "no_progress", "debug")
+
+
+def train_recipe(args: argparse.Namespace) -> dict:
+    """The options of a ``pdlib train`` call that decide what it trains: its recipe, stored in
+    the policy's metadata (``recipe``) with the code version that ran it."""
+    from pdlib.config import code_version
+
+    rec = {k: v for k, v in vars(args).items() if k not in _NOT_RECIPE}
+    rec["code_version"] = code_version()
+    return rec
+
+
+def train_from_args(args: argparse.Namespace, meta: dict | None = None):
+    """Run ``pdlib train`` with parsed arguments (the CLI and the set builder both call this);
+    returns the policy file's path."""
     from pdlib import env, ppo
 
     if args.lr_actor is not None and not args.lr_actor > 0:
@@ -259,16 +284,29 @@ def _cmd_train(args: argparse.Namespace) -> int:
     env_cfg = env.EnvConfig(motion=args.motion, morph=args.morph, terrain=args.terrain, reward=args.reward,
                             pose_reward=args.pose_reward, fall_height=args.fall_height,
                             max_root_drift=args.max_root_drift, max_pose_error=args.max_pose_error,
-                            max_trunk_drop=args.max_trunk_drop)  # fmt: skip
+                            max_trunk_drop=args.max_trunk_drop,
+                            **({} if args.threads is None else dict(nthread=args.threads)))  # fmt: skip
     cfg = ppo.PPOConfig(samples=parse_samples(args.samples), seed=args.seed, arch=args.arch,
                         num_envs=args.num_envs, cnp_lambda=args.cnp_lambda if cnp else 0.0, cnp_recentre=args.cnp_recentre,
                         cnp_decoupled=not args.cnp_in_adam,
                         max_wall_s=60.0 * args.max_minutes if args.max_minutes else float("inf"),
                         snapshot_every_s=60.0 * args.snapshot_minutes,
                         **({} if args.lr_actor is None else dict(lr_actor=args.lr_actor)))  # fmt: skip
-    out = ppo.train(env_cfg, cfg, args.out, cnp=cnp, resume=not args.restart, progress=not args.no_progress,
-                    name=args.name)  # fmt: skip
-    print(f"wrote {out}")
+    meta = dict(meta or {}, recipe=train_recipe(args))
+    return ppo.train(env_cfg, cfg, args.out, cnp=cnp, resume=not args.restart, progress=not args.no_progress,
+                     name=args.name, meta=meta)  # fmt: skip
+
+
+def train_option_names() -> set[str]:
+    """The option names (argparse dests, with underscores) of ``pdlib train``."""
+    sub = argparse.ArgumentParser().add_subparsers()
+    _add_train(sub)
+    p = sub.choices["train"]
+    return {a.dest for a in p._actions if a.dest not in ("help",)} - set(_NOT_RECIPE) | {"out", "restart", "no_progress"}
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    print(f"wrote {train_from_args(args)}")
     return 0
 
 
@@ -302,6 +340,8 @@ def _add_train(sub) -> None:
     p.add_argument("--arch", default="compact", choices=["compact", "big"])
     p.add_argument("--reward", default="tracking", choices=["tracking", "amp"])
     p.add_argument("--num-envs", type=int, default=128)
+    p.add_argument("--threads", type=int, default=None,
+                   help="threads of the physics pool (default: every core; the set builder splits the cores)")
     p.add_argument("--lr-actor", type=float, default=None,
                    help="actor step size (default 1e-4, PPOConfig; the output bias gets x bias_lr_mult); "
                         "on resume it replaces the checkpoint's")
@@ -325,22 +365,11 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         over["morph"] = args.morph
     if args.motion:
         over["motion"] = args.motion
-    res = evaluate.rollouts(pol, n=args.rollouts, seconds=args.seconds, seed=args.seed, progress=not args.json,
-                            motion_metrics=not args.no_motion_metrics, **over)  # fmt: skip
-    summary = dict(policy=str(args.file), motion=over.get("motion", pol.motion), rollouts=res["n"], seconds=args.seconds,
-                   fall_rate=res["fall_rate"], fall_rate_defined=res["fall_rate_defined"],
-                   tracking_error=round(res["mean_tracking_error"], 5),
-                   mean_seconds_survived=round(float(res["seconds"].mean()), 3), wall_s=round(res["wall_s"], 2))  # fmt: skip
-    if res["fall_rate_defined"]:  # ten bins of the clip phase each rollout started at
-        summary["fall_rate_by_start_phase"] = [None if f is None else round(f, 3)
-                                               for f in evaluate.fall_rate_by_phase(res["fell"], res["start_phase"])]
-        summary["fall_causes"] = res["fall_causes"]
-    if "dtw_mean" in res:
-        summary.update(dtw_mean=round(res["dtw_mean"], 5), dtw_std=round(res["dtw_std"], 5),
-                       dtw_median=round(float(np.nanmedian(res["dtw"])), 5), fmd=round(res["fmd"], 4))
+    summary = evaluate.summary(pol, n=args.rollouts, seconds=args.seconds, seed=args.seed, progress=not args.json,
+                               motion_metrics=not args.no_motion_metrics, **over)  # fmt: skip
+    summary = dict(policy=str(args.file), **summary)
     if args.save:  # keep the numbers with the policy (its metadata "metrics", rewritten atomically)
-        pol.meta.setdefault("metrics", {})[f"eval_{args.rollouts}x{args.seconds:g}s_seed{args.seed}"] = summary
-        policy.save(policy.resolve(args.file), pol.actor, pol.meta)
+        evaluate.store_summary(policy.resolve(args.file), pol, summary, seed=args.seed)
     print(json.dumps(summary) if args.json else "\n".join(f"{k}: {v}" for k, v in summary.items()))
     return 0
 
@@ -424,6 +453,61 @@ def _add_policy(sub) -> None:
         q.set_defaults(func=_cmd_policy)
 
 
+####################################################################################################
+# set: build Policy-sets from a spec (pdlib.sets)
+####################################################################################################
+
+
+def _cmd_set(args: argparse.Namespace) -> int:
+    from pdlib import sets
+
+    spec = sets.load_spec(args.spec)
+    if args.set_command == "build":
+        use_ray = args.ray is not None
+        man = sets.build(spec, workers=args.workers, ray=use_ray, ray_address=args.ray or None, out=args.out,
+                         runs=args.runs, only=args.only, progress=not args.no_progress)  # fmt: skip
+        done = sum(1 for j in spec.jobs if j.name in man["jobs"])
+        print(f"set {spec.name}: {done}/{len(spec.jobs)} jobs done; manifest {Path(args.out or spec.default_out()) / sets.MANIFEST}")
+        return 0
+    rows = sets.status(spec, out=args.out, runs=args.runs)
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    counts = {k: sum(r["state"] == k for r in rows) for k in ("done", "running", "started", "todo")}
+    print(f"set {spec.name} ({spec.path}): " + ", ".join(f"{v} {k}" for k, v in counts.items()))
+    for r in rows:
+        extra = ""
+        if r["state"] == "done":
+            extra = (f"falls {r['fall_rate']:.3f}  track {r['tracking_error']:.3f} m  dtw_med {r['dtw_median']}  "
+                     f"fmd {r['fmd']}  {r['samples'] / 1e6:.1f}M in {r['train_wall_s'] / 60:.1f} min"
+                     + ("  FLAGGED" if r["flagged"] else ""))  # fmt: skip
+        elif "samples" in r:
+            extra = f"{r['samples'] / 1e6:.2f}M samples, {r['train_wall_s'] / 60:.1f} min so far"
+        print(f"  {r['job']:<22} {r['split']:<5} {r['state']:<8} {extra}")
+    return 0
+
+
+def _add_set(sub) -> None:
+    p = sub.add_parser("set", help="build a Policy-set from a spec (many resumable training jobs) or show its status")
+    ssub = p.add_subparsers(dest="set_command", required=True)
+    for name, text in (("build", "run every job of the set that is not finished (resumable: rerun after a kill)"),
+                       ("status", "done / running / started / to-do, with each finished job's metrics")):  # fmt: skip
+        q = ssub.add_parser(name, help=text)
+        q.add_argument("spec", help="a set spec (.toml) or a shipped one's name (walk_morph)")
+        q.add_argument("--out", default=None, help="the set's folder (default: pdlib/data/policies/<name> for a "
+                                                   "shipped spec, else <spec folder>/<name>)")
+        q.add_argument("--runs", default=None, help="where the jobs' run folders go (default runs/sets/<name>)")
+        if name == "build":
+            q.add_argument("--workers", type=int, default=1, help="jobs run at once; the cores are split between them")
+            q.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                           help="run the jobs as Ray tasks: a local Ray, or the cluster at ADDRESS (e.g. auto)")
+            q.add_argument("--only", nargs="+", default=None, metavar="JOB", help="build just these jobs")
+            q.add_argument("--no-progress", action="store_true")
+        else:
+            q.add_argument("--json", action="store_true", help="print the rows as one JSON list")
+        q.set_defaults(func=_cmd_set)
+
+
 def _bench_sim(args: argparse.Namespace) -> dict:
     from pdlib import bench
 
@@ -437,7 +521,7 @@ BENCH_TARGETS["sim"] = _bench_sim
 # entry point
 ####################################################################################################
 
-COMMANDS = [_add_info, _add_reproduce, _add_train, _add_eval, _add_curve, _add_policy, _add_bench, _add_dm]
+COMMANDS = [_add_info, _add_reproduce, _add_train, _add_eval, _add_curve, _add_policy, _add_set, _add_bench, _add_dm]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -35,7 +35,9 @@ def _minmax_fit(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class ScalarCondition:
-    """Continuous conditions (metres, fractions) min-max normalised to ``[-1, 1]`` per column."""
+    """Continuous conditions (metres, fractions) min-max normalised to ``[-1, 1]`` per column:
+    on the set's ``cond_ranges`` (the parameters' own ranges) when it has them, else on the
+    training set's minimum and maximum."""
 
     kind = "scalar"
 
@@ -51,7 +53,11 @@ class ScalarCondition:
         if ps.cond.shape[1] == 0:
             raise ValueError("this policy set has no scalar conditions: use cond encoding 'pca' or 'none'")
         self.names = list(ps.cond_names)
-        self.lo, self.hi = _minmax_fit(ps.cond)
+        if ps.cond_ranges is not None:  # the parameters' own ranges (Morphology, Terrain)
+            self.lo = np.array([lo for lo, _ in ps.cond_ranges], np.float64)
+            self.hi = np.array([hi for _, hi in ps.cond_ranges], np.float64)
+        else:
+            self.lo, self.hi = _minmax_fit(ps.cond)
         return self
 
     def encode_raw(self, raw) -> np.ndarray:

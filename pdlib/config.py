@@ -40,6 +40,23 @@ def figures_dir() -> Path:
     return d
 
 
+def code_version() -> str:
+    """``pdlib <version>`` and, in a git checkout, the commit (``+dirty`` with local changes)."""
+    import subprocess
+
+    from pdlib import __version__
+
+    root = repo_root()
+    if root is None or not (root / ".git").exists():
+        return f"pdlib {__version__}"
+    try:
+        rev = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty"], capture_output=True,
+                             text=True, timeout=10).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        rev = ""
+    return f"pdlib {__version__}" + (f" ({rev})" if rev else "")
+
+
 def data_dir() -> Path:
     """Data shipped inside the package (policies, encoder weights)."""
     return Path(__file__).resolve().parent / "data"

@@ -29,7 +29,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from pdlib.tokens import COMPACT_LAYOUT, Layout, LayerTokenizer
+from pdlib.tokens import Layout, LayerTokenizer, actor_layout
 
 ####################################################################################################
 # Config and size registry
@@ -189,11 +189,12 @@ class Block(nn.Module):
 class DiT(nn.Module):
     """``model(x, t)``: ``x = [cond | theta_t]`` ``(N, C + D)``, ``t (N,)`` -> prediction ``(N, D)``."""
 
-    def __init__(self, cfg: DiTConfig, layout: Layout = COMPACT_LAYOUT, cond_dim: int = 0):
+    def __init__(self, cfg: DiTConfig, layout: Layout | None = None, cond_dim: int = 0):
         super().__init__()
         if cond_dim < 0:
             raise ValueError(f"cond_dim must be >= 0, got {cond_dim}")
         self.cfg = cfg
+        layout = actor_layout() if layout is None else layout  # default: the shipped compact policies (225 inputs)
         self.layout = layout
         self.cond_dim = int(cond_dim)
         self.theta_tok = LayerTokenizer(layout, cfg.chunk_size)
@@ -269,12 +270,12 @@ class DiT(nn.Module):
         return {"dit": asdict(self.cfg), "layout": [[n, list(s)] for n, s in self.layout], "cond_dim": self.cond_dim}
 
 
-def build_dit(size: str, layout: Layout = COMPACT_LAYOUT, cond_dim: int = 0, **overrides) -> DiT:
+def build_dit(size: str, layout: Layout | None = None, cond_dim: int = 0, **overrides) -> DiT:
     """A freshly initialised DiT of a registered size."""
     return DiT(dit_config(size, **overrides), layout, cond_dim)
 
 
-def param_count(name: str, cond_dim: int, layout: Layout = COMPACT_LAYOUT, **overrides) -> int:
+def param_count(name: str, cond_dim: int, layout: Layout | None = None, **overrides) -> int:
     """Parameters of DiT size ``name``, counted on the meta device (no memory allocated)."""
     with torch.device("meta"):
         model = build_dit(name, layout, cond_dim, **overrides)

@@ -114,12 +114,15 @@ class TrainConfig:
 
 def _ps_state(ps: PolicySet) -> dict:
     return {"theta": torch.from_numpy(ps.theta), "cond": torch.from_numpy(ps.cond), "cond_names": ps.cond_names,
-            "labels": ps.labels, "layout": [[n, list(s)] for n, s in ps.layout], "synthetic": ps.synthetic}  # fmt: skip
+            "labels": ps.labels, "layout": [[n, list(s)] for n, s in ps.layout], "synthetic": ps.synthetic,
+            "cond_ranges": ps.cond_ranges, "meta": json.dumps(ps.meta) if ps.meta is not None else None}  # fmt: skip
 
 
 def _ps_from_state(s: dict) -> PolicySet:
     layout = [(n, tuple(sh)) for n, sh in s["layout"]]
-    return PolicySet(s["theta"].numpy(), s["cond"].numpy(), s["cond_names"], s["labels"], layout, s["synthetic"])
+    meta = json.loads(s["meta"]) if s.get("meta") else None
+    return PolicySet(s["theta"].numpy(), s["cond"].numpy(), s["cond_names"], s["labels"], layout, s["synthetic"],
+                     s.get("cond_ranges"), meta)  # fmt: skip
 
 
 class PolicyDiffusion:

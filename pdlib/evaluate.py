@@ -130,6 +130,38 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     return out
 
 
+def summary(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, motion_metrics: bool = True,
+            progress: bool = False, **env_overrides) -> dict:
+    """The numbers ``pdlib eval`` prints (and a set's manifest records) for ``n`` rollouts: fall
+    rate, tracking error, seconds survived, fall rate by start phase and fall causes, and with
+    ``motion_metrics`` DTW (mean, std, median) and FMD. Plain JSON types."""
+    res = rollouts(pol, n=n, seconds=seconds, seed=seed, progress=progress, motion_metrics=motion_metrics,
+                   **env_overrides)  # fmt: skip
+    out = dict(motion=env_overrides.get("motion", pol.motion), rollouts=res["n"], seconds=seconds,
+               fall_rate=res["fall_rate"], fall_rate_defined=res["fall_rate_defined"],
+               tracking_error=round(res["mean_tracking_error"], 5),
+               mean_seconds_survived=round(float(res["seconds"].mean()), 3), wall_s=round(res["wall_s"], 2))  # fmt: skip
+    if res["fall_rate_defined"]:  # ten bins of the clip phase each rollout started at
+        out["fall_rate_by_start_phase"] = [None if f is None else round(f, 3)
+                                           for f in fall_rate_by_phase(res["fell"], res["start_phase"])]  # fmt: skip
+        out["fall_causes"] = res["fall_causes"]
+    if "dtw_mean" in res:
+        out.update(dtw_mean=round(res["dtw_mean"], 5), dtw_std=round(res["dtw_std"], 5),
+                   dtw_median=round(float(np.nanmedian(res["dtw"])), 5), fmd=round(res["fmd"], 4))
+    return out
+
+
+def summary_key(s: dict, seed: int) -> str:
+    """The metadata ``metrics`` key of a :func:`summary`, e.g. ``eval_256x10s_seed0``."""
+    return f"eval_{s['rollouts']}x{s['seconds']:g}s_seed{seed}"
+
+
+def store_summary(path, pol: P.Policy, s: dict, seed: int = 0):
+    """Keep a :func:`summary` in the policy file's metadata (``metrics``), rewritten atomically."""
+    pol.meta.setdefault("metrics", {})[summary_key(s, seed)] = s
+    P.save(path, pol.actor, {k: v for k, v in pol.meta.items() if k != "format_version"})
+
+
 def _count_causes(causes: dict, info: dict, falls: np.ndarray, contact_bodies: list):
     """Add, for the characters ``falls`` (bool) that fell this step, what ended them."""
     flags = {"diverged": info["diverged"], "root_height": info.get("low")}

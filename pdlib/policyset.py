@@ -1,10 +1,12 @@
 """The Policy-set: trained policies' ``theta`` and their conditions (paper Sec. 3, Table 1).
 
-The real Policy-set comes from the training engine (CNP-regularised AMP policies, one per
-morphology, terrain or motion). Until those exist, :func:`synthetic_policy_set` makes a
-**SYNTHETIC** stand-in so the diffusion model can be developed and tested: it is *not* made of
-trained policies and says nothing about motion quality. Real arrays drop in through
-:meth:`PolicySet.from_arrays` (or :func:`load_npz` for a file written by :meth:`PolicySet.save_npz`).
+The real Policy-sets are built by :mod:`pdlib.sets` (many ``pdlib train`` runs from a spec, each
+evaluated, in a manifest); :func:`load` reads one (``load("walk_morph", split="train")``): theta in
+the files' own layout, conditions from each file's real body, terrain and motion, and the
+condition ranges of :class:`~pdlib.character.Morphology` and :class:`~pdlib.terrain.Terrain`.
+:func:`synthetic_policy_set` makes a **SYNTHETIC** stand-in (for tests and for a first look
+without the sets): it is *not* made of trained policies and says nothing about motion quality.
+Arrays drop in through :meth:`PolicySet.from_arrays` (or :func:`load_npz`).
 
 How the synthetic set is built, and why: a fixed random base ``theta`` at the scale of PyTorch's
 default ``nn.Linear`` init (``U(-1/sqrt(fan_in), 1/sqrt(fan_in))``) stands in for the CNP; each
@@ -25,38 +27,36 @@ from typing import Literal
 
 import numpy as np
 
-from pdlib.tokens import COMPACT_LAYOUT, Layout, as_float_array, check_layout, layout_size
+from pdlib.tokens import Layout, actor_layout, as_float_array, check_layout, layout_size
 
 CondKind = Literal["morph", "morph_terrain", "motion"]
 
 ####################################################################################################
-# Condition vocabularies
+# Condition vocabularies: the kit's own (character.Morphology, terrain.Terrain, motion clips)
 ####################################################################################################
 
-# The 10 morphology scalars of Sec. 5.1 (height, five proportions of the height, four segment
-# lengths) with the ranges the synthetic set draws from: (name, low, high), metres or fractions.
-MORPH_SCALARS: list[tuple[str, float, float]] = [
-    ("height_m", 1.40, 2.00),
-    ("head_frac", 0.10, 0.16),
-    ("torso_frac", 0.28, 0.38),
-    ("thigh_frac", 0.22, 0.30),
-    ("shin_frac", 0.20, 0.28),
-    ("heel_frac", 0.02, 0.06),
-    ("shoulder_width_m", 0.30, 0.50),
-    ("upper_arm_m", 0.22, 0.36),
-    ("lower_arm_m", 0.20, 0.32),
-    ("hip_width_m", 0.18, 0.32),
-]
-# The 2 terrain scalars of Sec. 5.2: spatial scale (metres) and depth (fraction of the maximum).
-TERRAIN_SCALARS: list[tuple[str, float, float]] = [
-    ("terrain_scale_m", 0.25, 1.50),
-    ("terrain_depth", 0.0, 1.0),
-]
-# The 12 motion types of Fig. 3.
-MOTIONS: list[str] = [
-    "walk", "fast_walk", "slow_walk", "military", "happy_hops", "dance",
-    "cartwheel", "monkey", "crawling", "old_walk", "painful_walk", "backward_walk",
-]  # fmt: skip
+
+def morph_scalars() -> list[tuple[str, float, float]]:
+    """The 10 body parameters of Sec. 5.1 with :class:`~pdlib.character.Morphology`'s ranges:
+    ``(name, low, high)``, metres or fractions of the height."""
+    from pdlib.character import Morphology
+
+    return [(k, lo, hi) for k, (lo, hi) in Morphology.ranges().items()]
+
+
+def terrain_scalars() -> list[tuple[str, float, float]]:
+    """The 2 terrain parameters of Sec. 5.2 with :class:`~pdlib.terrain.Terrain`'s ranges."""
+    from pdlib.terrain import SCALE_RANGE
+
+    return [("spatial_scale", *SCALE_RANGE), ("depth", 0.0, 1.0)]
+
+
+def motion_names(k: int = 12) -> list[str]:
+    """``k`` motion names of the kit's clips (the synthetic set's 12 motion types, as Fig. 3)."""
+    from pdlib.motion import available_clips
+
+    return available_clips()[:k]
+
 
 ####################################################################################################
 # PolicySet
@@ -75,10 +75,15 @@ class PolicySet:
     """C names of the condition columns."""
     labels: list[str]
     """N labels, one per policy (motion type, or a morphology/terrain id)."""
-    layout: Layout = field(default_factory=lambda: list(COMPACT_LAYOUT))
+    layout: Layout = field(default_factory=actor_layout)
     """The layout that cuts ``theta`` into layers (:mod:`pdlib.tokens`)."""
     synthetic: bool = False
     """True for :func:`synthetic_policy_set` output: not trained policies."""
+    cond_ranges: list | None = None
+    """C ``(low, high)`` ranges of the condition columns (the parameters' own ranges, which the
+    scalar condition encoder maps to [-1, 1]); None: the training set's min and max"""
+    meta: list | None = None
+    """N dicts, one per policy: where it came from (set, job, file, SHA-256, metrics)"""
 
     def __post_init__(self):
         self.layout = check_layout(self.layout)
@@ -96,11 +101,20 @@ class PolicySet:
         self.labels = [str(s) for s in self.labels] if self.labels is not None else [f"p{i}" for i in range(n)]
         if len(self.labels) != n:
             raise ValueError(f"{len(self.labels)} labels for {n} policies: give one label per policy")
+        if self.cond_ranges is not None:
+            self.cond_ranges = [(float(lo), float(hi)) for lo, hi in self.cond_ranges]
+            if len(self.cond_ranges) != self.cond.shape[1] or any(not hi > lo for lo, hi in self.cond_ranges):
+                raise ValueError(f"cond_ranges must give one (low, high) with high > low per condition column "
+                                 f"({self.cond.shape[1]}), got {self.cond_ranges}")  # fmt: skip
+        if self.meta is not None and len(self.meta) != n:
+            raise ValueError(f"{len(self.meta)} meta entries for {n} policies")
 
     @classmethod
-    def from_arrays(cls, theta, cond=None, cond_names=None, labels=None, layout: Layout = COMPACT_LAYOUT) -> "PolicySet":
+    def from_arrays(cls, theta, cond=None, cond_names=None, labels=None, layout: Layout | None = None,
+                    cond_ranges=None) -> "PolicySet":  # fmt: skip
         """Real policies: ``theta (N, D)``, ``cond (N, C)`` raw conditions, optional names/labels."""
-        return cls(theta, cond, cond_names, labels, list(layout), synthetic=False)
+        return cls(theta, cond, cond_names, labels, list(layout or actor_layout()), synthetic=False,
+                   cond_ranges=cond_ranges)  # fmt: skip
 
     def __len__(self) -> int:
         return self.theta.shape[0]
@@ -112,7 +126,8 @@ class PolicySet:
     def subset(self, idx) -> "PolicySet":
         idx = np.asarray(idx, dtype=int)
         return PolicySet(self.theta[idx], self.cond[idx], self.cond_names, [self.labels[i] for i in idx],
-                         self.layout, self.synthetic)  # fmt: skip
+                         self.layout, self.synthetic, self.cond_ranges,
+                         None if self.meta is None else [self.meta[i] for i in idx])  # fmt: skip
 
     def split(self, val_fraction: float = 0.1, seed: int = 0) -> tuple["PolicySet", "PolicySet"]:
         """(train, val): a random ``val_fraction`` held out (paper Table 1: 10 %), at least 1 if N >= 2."""
@@ -128,7 +143,8 @@ class PolicySet:
         np.savez(path, theta=self.theta, cond=self.cond, cond_names=np.array(self.cond_names, dtype=str),
                  labels=np.array(self.labels, dtype=str), synthetic=np.array(self.synthetic),
                  layout_names=np.array([n for n, _ in self.layout], dtype=str),
-                 layout_shapes=np.array([",".join(map(str, s)) for _, s in self.layout], dtype=str))  # fmt: skip
+                 layout_shapes=np.array([",".join(map(str, s)) for _, s in self.layout], dtype=str),
+                 cond_ranges=np.array(self.cond_ranges if self.cond_ranges is not None else np.zeros((0, 2))))  # fmt: skip
         return path
 
     def describe(self) -> str:
@@ -143,8 +159,9 @@ def load_npz(path) -> PolicySet:
         raise FileNotFoundError(f"no policy-set file at {path}: write one with PolicySet.save_npz")
     with np.load(path, allow_pickle=False) as z:
         layout = [(str(n), tuple(int(v) for v in str(s).split(","))) for n, s in zip(z["layout_names"], z["layout_shapes"])]
+        ranges = z["cond_ranges"].tolist() if "cond_ranges" in z and len(z["cond_ranges"]) else None
         return PolicySet(z["theta"], z["cond"], [str(s) for s in z["cond_names"]], [str(s) for s in z["labels"]],
-                         layout, bool(z["synthetic"]))  # fmt: skip
+                         layout, bool(z["synthetic"]), ranges)  # fmt: skip
 
 
 ####################################################################################################
@@ -167,7 +184,7 @@ def synthetic_policy_set(
     n: int = 40,
     cond_kind: CondKind = "morph",
     seed: int = 0,
-    layout: Layout = COMPACT_LAYOUT,
+    layout: Layout | None = None,
     amplitude: float = 0.3,
     noise: float = 0.01,
     num_features: int = 16,
@@ -189,7 +206,7 @@ def synthetic_policy_set(
     """
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
-    layout = check_layout(layout)
+    layout = check_layout(layout or actor_layout())
     d = layout_size(layout)
     scale = _init_scale(layout)  # (D,)
     man = np.random.default_rng(manifold_seed)
@@ -197,7 +214,7 @@ def synthetic_policy_set(
     rng = np.random.default_rng(seed)
 
     if cond_kind in ("morph", "morph_terrain"):
-        spec = MORPH_SCALARS + (TERRAIN_SCALARS if cond_kind == "morph_terrain" else [])
+        spec = morph_scalars() + (terrain_scalars() if cond_kind == "morph_terrain" else [])
         lo = np.array([s[1] for s in spec])
         hi = np.array([s[2] for s in spec])
         unit = rng.uniform(0.0, 1.0, (n, len(spec)))  # (N, C) in [0, 1]
@@ -206,13 +223,14 @@ def synthetic_policy_set(
         cond_names = [s[0] for s in spec]
         labels = [f"{cond_kind}-{i:03d}" for i in range(n)]
     elif cond_kind == "motion":
-        m = len(MOTIONS)
+        motions = motion_names(12)
+        m = len(motions)
         motion_of = np.arange(n) % m
         codes = man.uniform(-1.0, 1.0, (m, 4))  # each motion a fixed point of a 4-D latent space
         z = codes[motion_of] + 0.05 * rng.standard_normal((n, 4))
         cond = np.eye(m)[motion_of]
-        cond_names = list(MOTIONS)
-        labels = [MOTIONS[k] for k in motion_of]
+        cond_names = list(motions)
+        labels = [motions[k] for k in motion_of]
     else:
         raise ValueError(f"cond_kind must be 'morph', 'morph_terrain' or 'motion', got {cond_kind!r}")
 
@@ -224,4 +242,95 @@ def synthetic_policy_set(
     phi = np.sin(z @ a + b)  # (N, F)
     basis = man.standard_normal((num_features, d)) / math.sqrt(num_features)  # (F, D)
     theta = base + amplitude * scale * (phi @ basis) + noise * scale * rng.standard_normal((n, d))
-    return PolicySet(theta.astype(np.float32), cond.astype(np.float32), cond_names, labels, layout, synthetic=True)
+    ranges = [(s[1], s[2]) for s in spec] if cond_kind != "motion" else None
+    return PolicySet(theta.astype(np.float32), cond.astype(np.float32), cond_names, labels, layout, synthetic=True,
+                     cond_ranges=ranges)  # fmt: skip
+
+
+####################################################################################################
+# Real sets: the bridge from policy files to the diffusion model
+####################################################################################################
+
+
+def load(names, split: str | None = "train", max_fall_rate: float | None = None, cond: str = "auto",
+         out=None) -> PolicySet:
+    """The real policies of one set or several (``"walk_morph"``, ``["walk_morph", "walk_terrain"]``,
+    a set folder, or a ``manifest.json`` path) as a :class:`PolicySet`.
+
+    ``split``: ``"train"``, ``"test"`` or None (both). ``max_fall_rate``: leave out the policies
+    whose evaluation fell more often (the manifest's ``fall_rate``). ``cond``: the condition
+    columns: ``"morph"`` (the 10 body parameters), ``"morph_terrain"`` (10 + spatial scale and
+    depth), ``"motion"`` (one-hot of the motion names), or ``"auto"`` (motion if the set has
+    several motions, else morph_terrain if any terrain is rough, else morph). Each file is read
+    and checked (:func:`pdlib.policy.load`); its body, terrain and motion come from its own
+    metadata. Files of different layouts are refused.
+    """
+    import json
+
+    from pdlib import policy as P
+    from pdlib.character import Morphology
+    from pdlib.sets import MANIFEST, SetError, check_manifest, load_spec
+
+    if split not in ("train", "test", None):
+        raise ValueError(f"split must be 'train', 'test' or None, got {split!r}")
+    if max_fall_rate is not None and not 0 <= max_fall_rate <= 1:
+        raise ValueError(f"max_fall_rate must be in [0, 1] or None, got {max_fall_rate}")
+    names = [names] if isinstance(names, (str, Path)) else list(names)
+    thetas, metas, entries, layout, origin = [], [], [], None, None
+    for name in names:
+        p = Path(name)
+        if p.name == MANIFEST and p.is_file():
+            folder = p.parent
+        elif (p / MANIFEST).is_file():
+            folder = p
+        else:
+            try:
+                folder = Path(out) if out else load_spec(name).default_out()
+            except FileNotFoundError:
+                raise FileNotFoundError(f"no set {str(name)!r}: give a shipped set's name, a set folder or its "
+                                        f"{MANIFEST}") from None  # fmt: skip
+        if not (folder / MANIFEST).is_file():
+            raise FileNotFoundError(f"set {str(name)!r} has no {folder / MANIFEST} yet: build it with "
+                                    f"`pdlib set build {name}`")  # fmt: skip
+        try:
+            man = json.loads((folder / MANIFEST).read_text())
+        except json.JSONDecodeError as e:
+            raise SetError(f"{folder / MANIFEST} is corrupt ({e})") from None
+        check_manifest(man, folder)
+        for job, e in sorted(man["jobs"].items()):
+            if split is not None and e["split"] != split:
+                continue
+            if max_fall_rate is not None and e["fall_rate"] > max_fall_rate:
+                continue
+            pol = P.load(folder / e["file"])
+            lay = [(n, tuple(s)) for n, s in pol.actor.layout()]
+            if layout is None:
+                layout, origin = lay, folder / e["file"]
+            elif lay != layout:
+                raise ValueError(f"{folder / e['file']} has layout {lay[0]}..., {origin} has {layout[0]}...: a policy "
+                                 "set holds one layout")  # fmt: skip
+            thetas.append(pol.theta)
+            metas.append(pol.meta)
+            entries.append(dict(e, set=man.get("set"), folder=str(folder)))
+    if not thetas:
+        raise ValueError(f"no policies in {names} for split={split!r}, max_fall_rate={max_fall_rate}")
+    motions = sorted({m["motion"] for m in metas})
+    rough = any(m.get("terrain", {}).get("depth", 0.0) > 0 for m in metas)
+    if cond == "auto":
+        cond = "motion" if len(motions) > 1 else "morph_terrain" if rough else "morph"
+    if cond in ("morph", "morph_terrain"):
+        spec = morph_scalars() + (terrain_scalars() if cond == "morph_terrain" else [])
+        rows = []
+        for m in metas:
+            body = Morphology(**m["morphology"]).to_array().tolist()
+            t = m.get("terrain", {"spatial_scale": 1.0, "depth": 0.0})
+            rows.append(body + ([t["spatial_scale"], t["depth"]] if cond == "morph_terrain" else []))
+        values, cond_names, ranges = np.array(rows), [s[0] for s in spec], [(s[1], s[2]) for s in spec]
+    elif cond == "motion":
+        values = np.eye(len(motions))[[motions.index(m["motion"]) for m in metas]]
+        cond_names, ranges = motions, None
+    else:
+        raise ValueError(f"cond must be 'auto', 'morph', 'morph_terrain' or 'motion', got {cond!r}")
+    labels = [e["job"] for e in entries]
+    return PolicySet(np.stack(thetas), values.astype(np.float32), cond_names, labels, layout, synthetic=False,
+                     cond_ranges=ranges, meta=entries)  # fmt: skip

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -268,8 +269,10 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
     st = TrainState()
     gen = torch.Generator().manual_seed(cfg.seed + 1)
 
+    run_config = _run_config(env_cfg, cfg, obs_dim, cnp)
     if resume and ckpt_path.is_file():
         ck = torch.load(ckpt_path, weights_only=False)
+        _check_resume(ck.get("run_config"), run_config, out)
         actor.load_state_dict(ck["actor"])
         critic.load_state_dict(ck["critic"])
         opt_pi.load_state_dict(ck["opt_pi"])
@@ -411,7 +414,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             _atomic_torch_save(dict(actor=actor.state_dict(), critic=critic.state_dict(), opt_pi=opt_pi.state_dict(),
                                     opt_v=opt_v.state_dict(), state=dataclasses.asdict(st), theta_cnp=theta_cnp,
                                     amp=amp.state_dict() if amp is not None else None,
-                                    env_rng_seed=int(env.rng.integers(2**62)),
+                                    env_rng_seed=int(env.rng.integers(2**62)), run_config=run_config,
                                     gen_seed=int(torch.randint(2**62, (1,), generator=gen))), ckpt_path)  # fmt: skip
             _write_log(log_path, st.log)
             _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
@@ -424,6 +427,35 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         bar.close()
     env.close()
     return out / f"{name}.policy"
+
+
+def _run_config(env_cfg: EnvConfig, cfg: PPOConfig, obs_dim: int, cnp) -> dict:
+    """What a run folder's checkpoint was made for: a resume must train the same thing."""
+    from pdlib import character as C
+    from pdlib.terrain import Terrain
+
+    first = lambda x: x[0] if isinstance(x, list) else x  # noqa: E731
+    cnp_sha = P.file_sha256(P.resolve(cnp)) if cnp is not None else None
+    return dict(motion=env_cfg.motion, morphology=dataclasses.asdict(C.get_morphology(first(env_cfg.morph))),
+                terrain=Terrain.parse(first(env_cfg.terrain)).to_dict(), arch=cfg.arch, reward=env_cfg.reward,
+                pose_reward=env_cfg.pose_reward, obs_dim=obs_dim, cnp_sha256=cnp_sha, seed=cfg.seed)  # fmt: skip
+
+
+def _check_resume(saved: dict | None, now: dict, out: Path) -> None:
+    """Refuse to resume a run folder's checkpoint made for another motion, body, terrain,
+    architecture, reward, CNP or seed, naming what differs."""
+    if saved is None:  # a checkpoint from before run configs were recorded: nothing to compare
+        return
+    diff = [k for k in now if k in saved and saved[k] != now[k]]
+    if diff:
+        what = "; ".join(f"{k}: checkpoint {_brief(saved[k])}, now {_brief(now[k])}" for k in diff)
+        raise ValueError(f"{out} holds a checkpoint of another run ({what}): use another --out, or --restart to "
+                         "start this folder over")  # fmt: skip
+
+
+def _brief(v) -> str:
+    t = json.dumps(v) if not isinstance(v, str) else v
+    return t if len(t) <= 40 else t[:37] + "..."
 
 
 def _save_policy(path, actor, env_cfg: EnvConfig, cfg: PPOConfig, st: TrainState, cnp_name, extra):

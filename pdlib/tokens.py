@@ -31,26 +31,16 @@ Layout = list[tuple[str, tuple[int, ...]]]
 # Layouts
 ####################################################################################################
 
-# The paper's compact actor (Sec. 3.2): MLP 223 -> 128 -> 32 -> 28 with ReLU, 33,724 numbers.
-COMPACT_LAYOUT: Layout = [
-    ("pi.0.weight", (128, 223)),
-    ("pi.0.bias", (128,)),
-    ("pi.2.weight", (32, 128)),
-    ("pi.2.bias", (32,)),
-    ("pi.4.weight", (28, 32)),
-    ("pi.4.bias", (28,)),
-]
+def actor_layout(obs_dim: int = 225, arch: str = "compact") -> Layout:
+    """The layout of a policy actor, derived from the network itself (as HyperDiffusion's
+    ``parameter_sizes``), never from a table: ``arch`` "compact" (the paper's 128-32, Sec. 3.2;
+    33,724 numbers at 223 inputs, 33,980 at the 225 of the shipped tracking policies) or "big"
+    (AMP's 1024-512, the baseline of Fig. 4, about 770k: what ``chunk_size`` exists for)."""
+    from pdlib.policy import ARCHS, MLPActor
 
-# AMP's original actor (223 -> 1024 -> 512 -> 28, about 770k numbers): the baseline of Fig. 4.
-# Its first weight (228,352 numbers) is what ``chunk_size`` exists for.
-BASELINE_LAYOUT: Layout = [
-    ("pi.0.weight", (1024, 223)),
-    ("pi.0.bias", (1024,)),
-    ("pi.2.weight", (512, 1024)),
-    ("pi.2.bias", (512,)),
-    ("pi.4.weight", (28, 512)),
-    ("pi.4.bias", (28,)),
-]
+    if arch not in ARCHS:
+        raise ValueError(f"unknown architecture {arch!r}: use one of {sorted(ARCHS)}")
+    return [(n, tuple(sh)) for n, sh in MLPActor.layout_of(obs_dim, ARCHS[arch])]
 
 
 def layout_size(layout: Layout) -> int:

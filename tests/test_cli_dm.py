@@ -36,7 +36,7 @@ def test_train_resume_sample(tmp_path, capsys):
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["n"] == 3 and "ratio" in res["memorisation"]
     with np.load(out / "samples.npz") as z:
-        assert z["theta"].shape == (3, 33_724) and np.isfinite(z["theta"]).all()
+        assert z["theta"].shape == (3, 33_980) and np.isfinite(z["theta"]).all()
 
 
 def test_corrupt_checkpoint_is_a_clear_error(tmp_path, capsys):

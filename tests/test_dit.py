@@ -4,7 +4,10 @@ import pytest
 import torch
 
 from pdlib.dit import SIZES, DiT, TokenDecoder, TokenEncoder, build_dit, dit_config, param_count
-from pdlib.tokens import BASELINE_LAYOUT, COMPACT_LAYOUT, LayerTokenizer, layout_size
+from pdlib.tokens import LayerTokenizer, actor_layout, layout_size
+
+COMPACT_LAYOUT = actor_layout()  # the compact actor at the 225 inputs of the shipped tracking policies
+BASELINE_LAYOUT = actor_layout(223, "big")
 
 torch.set_num_threads(1)  # small matmuls; more threads only oversubscribe a shared CPU
 

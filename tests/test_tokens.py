@@ -8,7 +8,10 @@ import torch
 
 from pdlib.conditions import PCACondition, ScalarCondition, OneHotCondition, condition_from_state
 from pdlib.policyset import PolicySet, load_npz, synthetic_policy_set
-from pdlib.tokens import BASELINE_LAYOUT, COMPACT_LAYOUT, LayerTokenizer, MinMaxNormalizer, layout_size
+from pdlib.tokens import LayerTokenizer, MinMaxNormalizer, actor_layout, layout_size
+
+COMPACT_LAYOUT = actor_layout()  # the compact actor at the 225 inputs of the shipped tracking policies
+BASELINE_LAYOUT = actor_layout(223, "big")
 
 torch.set_num_threads(1)  # small matmuls; more threads only oversubscribe a shared CPU
 
@@ -16,7 +19,7 @@ torch.set_num_threads(1)  # small matmuls; more threads only oversubscribe a sha
 def _compact_actor():
     """The paper's compact actor as torch modules named like COMPACT_LAYOUT (pi.0, pi.2, pi.4)."""
     torch.manual_seed(0)
-    pi = torch.nn.Sequential(torch.nn.Linear(223, 128), torch.nn.ReLU(), torch.nn.Linear(128, 32),
+    pi = torch.nn.Sequential(torch.nn.Linear(225, 128), torch.nn.ReLU(), torch.nn.Linear(128, 32),
                              torch.nn.ReLU(), torch.nn.Linear(32, 28))  # fmt: skip
     return {f"pi.{k}": v for k, v in pi.state_dict().items()}
 
@@ -24,9 +27,12 @@ def _compact_actor():
 def test_compact_layout_matches_the_actor():
     sd = _compact_actor()
     assert [(n, tuple(v.shape)) for n, v in sd.items()] == COMPACT_LAYOUT
-    assert layout_size(COMPACT_LAYOUT) == 33_724
+    assert layout_size(COMPACT_LAYOUT) == 33_980 and layout_size(actor_layout(223)) == 33_724  # paper: 223 inputs
     tok = LayerTokenizer(COMPACT_LAYOUT)
-    assert tok.num_tokens == 6 and tok.token_sizes == [28_544, 128, 4_096, 32, 896, 28]
+    assert tok.num_tokens == 6 and tok.token_sizes == [28_800, 128, 4_096, 32, 896, 28]
+    from pdlib.policy import CompactActor
+
+    assert [(n, s) for n, s in CompactActor(225).layout()] == COMPACT_LAYOUT  # derived from the real network
 
 
 def test_tokens_are_the_layers_row_major():
@@ -58,9 +64,9 @@ def test_split_join_round_trip_is_bitwise_exact(layout, chunk):
 
 def test_tokenizer_rejects_bad_input():
     tok = LayerTokenizer(COMPACT_LAYOUT)
-    with pytest.raises(ValueError, match="33724 numbers"):
+    with pytest.raises(ValueError, match="33980 numbers"):
         tok.split(torch.zeros(2, 33_000))
-    bad = torch.zeros(1, 33_724)
+    bad = torch.zeros(1, 33_980)
     bad[0, 5] = float("nan")
     with pytest.raises(ValueError, match="NaN"):
         tok.split(bad)
@@ -101,7 +107,7 @@ def test_normalizer_must_be_fitted():
 def test_synthetic_set_is_labelled_deterministic_and_varies_nonlinearly():
     a, b = synthetic_policy_set(30, seed=3), synthetic_policy_set(30, seed=3)
     assert a.synthetic and np.array_equal(a.theta, b.theta) and a.theta.dtype == np.float32
-    assert a.theta.shape == (30, 33_724) and a.cond.shape == (30, 10)
+    assert a.theta.shape == (30, 33_980) and a.cond.shape == (30, 10)
     c = synthetic_policy_set(30, seed=4)
     assert not np.array_equal(a.theta, c.theta)
     # a linear model of theta in the condition leaves a residual far above the per-policy noise
@@ -131,8 +137,14 @@ def test_scalar_and_onehot_conditions():
     ps = synthetic_policy_set(12, cond_kind="morph_terrain", seed=0)
     enc = ScalarCondition().fit(ps)
     c = enc.encode(ps)
-    assert c.shape == (12, 12) and np.allclose(c.min(0), -1) and np.allclose(c.max(0), 1)
+    # on the parameters' own ranges (Morphology, Terrain): a closed form, inside [-1, 1]
+    lo, hi = np.array(ps.cond_ranges).T
+    assert np.allclose(c, 2 * (ps.cond - lo) / (hi - lo) - 1, atol=1e-6) and np.abs(c).max() <= 1
+    assert ps.cond_names[0] == "height" and ps.cond_ranges[1] == (0.10, 0.30) and ps.cond_names[-2:] == ["spatial_scale", "depth"]
     assert np.allclose(enc.decode(c), ps.cond, atol=1e-5)
+    ps.cond_ranges = None  # without ranges: the training set's min and max
+    c = ScalarCondition().fit(ps).encode(ps)
+    assert c.shape == (12, 12) and np.allclose(c.min(0), -1) and np.allclose(c.max(0), 1)
     with pytest.raises(ValueError, match="12 columns"):
         enc.encode_raw(np.zeros((2, 10)))
     mo = synthetic_policy_set(24, cond_kind="motion", seed=0)

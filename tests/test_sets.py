@@ -1,0 +1,189 @@
+"""The set builder: specs, the manifest, resuming after a kill, the local and Ray runners."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from pdlib import policy as P
+from pdlib import sets
+from pdlib.cli import main
+
+TINY = """
+name = "tiny"
+motion = "tpose"
+cnp = "base/tpose"
+samples = {samples}
+[train]
+num_envs = 8
+[eval]
+rollouts = 4
+seconds = 0.5
+[[group]]
+bodies = ["A", "B"]
+seeds = [0]
+[[group]]
+split = "test"
+bodies = ["A+3D"]
+seeds = [1]
+"""
+
+
+def tiny_spec(tmp_path, samples=256, extra=""):
+    p = tmp_path / "tiny.toml"
+    p.write_text(TINY.format(samples=samples) + extra)
+    return p
+
+
+def build(tmp_path, spec, *more):
+    return main(["set", "build", str(spec), "--runs", str(tmp_path / "runs"), "--no-progress", *more])
+
+
+def test_tiny_set_builds_once_with_checksummed_files_and_metrics(tmp_path, capsys):
+    spec = tiny_spec(tmp_path)
+    assert build(tmp_path, spec) == 0
+    out = tmp_path / "tiny"
+    man = json.loads((out / "manifest.json").read_text())
+    assert sorted(man["jobs"]) == ["tpose-A+3D-s1", "tpose-A-s0", "tpose-B-s0"]
+    for name, e in man["jobs"].items():
+        f = out / e["file"]
+        assert P.file_sha256(f) == e["sha256"]
+        pol = P.load(f)
+        assert pol.meta["set"] == dict(pol.meta["set"], name="tiny", job=name, split=e["split"])
+        assert e["samples"] >= 256 and e["fall_rate"] is not None and e["tracking_error"] > 0
+        assert "eval_4x0.5s_seed0" in pol.meta["metrics"] and pol.meta["recipe"]["morph"] == e["condition"]["body"]
+        assert (out / f"{name}.log.csv").is_file()
+    assert man["jobs"]["tpose-A+3D-s1"]["split"] == "test"
+    assert man["build_wall_s"] > 0 and len(man["builds"]) == 1
+    stamp = (out / "manifest.json").stat().st_mtime_ns
+    assert build(tmp_path, spec) == 0  # nothing left to do
+    assert (out / "manifest.json").stat().st_mtime_ns == stamp
+    capsys.readouterr()
+    assert main(["set", "status", str(spec), "--runs", str(tmp_path / "runs")]) == 0
+    assert "3 done, 0 running, 0 started, 0 todo" in capsys.readouterr().out
+
+
+def test_a_killed_build_resumes_and_loses_no_finished_iteration(tmp_path):
+    spec = tiny_spec(tmp_path, samples=8 * 32 * 400)
+    cmd = [sys.executable, "-m", "pdlib", "set", "build", str(spec), "--runs", str(tmp_path / "runs"), "--only",
+           "tpose-A-s0", "--no-progress"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    log = tmp_path / "runs" / "tpose-A-s0" / "log.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not log.exists() or len(log.read_text().splitlines()) < 4):
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = log.read_text().splitlines()
+    assert len(before) >= 4
+    assert not (tmp_path / "tiny" / "manifest.json").exists()  # nothing half-written
+    # resume with a smaller budget: the run has its iterations already, one more finishes it
+    done = int(before[-1].split(",")[1])
+    spec.write_text(spec.read_text().replace(f"samples = {8 * 32 * 400}", f"samples = {done + 256}"))
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=300)
+    after = log.read_text().splitlines()
+    assert after[: len(before)] == before and len(after) == len(before) + 1
+    man = json.loads((tmp_path / "tiny" / "manifest.json").read_text())
+    assert list(man["jobs"]) == ["tpose-A-s0"] and man["jobs"]["tpose-A-s0"]["samples"] == done + 256
+
+
+def test_a_corrupt_manifest_or_a_missing_file_is_an_error_and_is_left_alone(tmp_path, capsys):
+    spec = tiny_spec(tmp_path)
+    assert build(tmp_path, spec, "--only", "tpose-A-s0") == 0
+    out = tmp_path / "tiny"
+    (out / "tpose-A-s0.policy").rename(tmp_path / "moved.policy")
+    capsys.readouterr()
+    assert build(tmp_path, spec) == 2
+    err = capsys.readouterr().err
+    assert "file is missing" in err and len(err.strip().splitlines()) == 1
+    assert not (out / "tpose-B-s0.policy").exists()  # nothing else ran
+    (tmp_path / "moved.policy").rename(out / "tpose-A-s0.policy")
+    good = (out / "manifest.json").read_text()
+    (out / "manifest.json").write_text(good[:-40])
+    assert build(tmp_path, spec) == 2
+    assert "corrupt" in capsys.readouterr().err
+    assert (out / "manifest.json").read_text() == good[:-40]  # never overwritten
+
+
+@pytest.mark.parametrize("extra, key", [
+    ('colour = "red"\n', "unknown key 'colour'"),
+    ('[[group]]\nbodies = ["Z"]\nseeds = [0]\n', "unknown morphology 'Z'"),
+    ('[[group]]\nbodies = ["height=2.5"]\nseeds = [0]\n', "height=2.5 is out of range"),
+    ('[[group]]\nbodies = ["A"]\nseeds = []\n', "'seeds' must be a non-empty list"),
+    ('[[group]]\nbodies = ["A"]\nseeds = [0]\nspeed = 2\n', "unknown key 'speed'"),
+    ('[[group]]\nbodies = ["A"]\nseeds = [0]\ntag = "x"\n[group.train]\nwings = 2\n', "unknown train option 'wings'"),
+    ('[[group]]\nbodies = ["A"]\nseeds = [0]\ntag = "x"\n[group.train]\nseed = 2\n', "unknown train option 'seed'"),
+    ('[[group]]\nbodies = ["A"]\nseeds = [0]\nmotion = "moonwalk"\n', "'motion' must be one of"),
+    ('[[group]]\nbodies = ["A"]\nseeds = [0]\n', "appear twice"),
+])  # fmt: skip
+def test_bad_specs_name_the_key(tmp_path, capsys, extra, key):
+    spec = tiny_spec(tmp_path)
+    text = spec.read_text()
+    spec.write_text(extra + text if extra.startswith("colour") else text + extra)
+    assert build(tmp_path, spec) == 2
+    err = capsys.readouterr().err
+    assert key in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "tiny").exists()
+
+
+def test_the_walk_morph_spec_has_40_train_and_18_test_jobs():
+    spec = sets.load_spec("walk_morph")
+    train = [j for j in spec.jobs if j.split == "train"]
+    test = [j for j in spec.jobs if j.split == "test"]
+    assert len(train) == 40 and len(test) == 18
+    assert {j.body for j in test} == {f"A+{x}" for x in "BCDEFGHIJ"} | {f"A+3{x}" for x in "BCDEFGHIJ"}
+    assert all(j.cnp == "base/walk" and j.cnp_lambda == 0.02 for j in spec.jobs)
+
+
+def test_ray_runner_gives_the_local_runners_policy(tmp_path):
+    pytest.importorskip("ray", reason="Ray is not installed: pip install -e '.[ray]'")
+    spec = tiny_spec(tmp_path)
+    args = ["set", "build", str(spec), "--only", "tpose-B-s0", "--no-progress"]
+    assert main(args + ["--runs", str(tmp_path / "r1"), "--out", str(tmp_path / "local")]) == 0
+    assert main(args + ["--runs", str(tmp_path / "r2"), "--out", str(tmp_path / "ray"), "--ray"]) == 0
+    a = json.loads((tmp_path / "local" / "manifest.json").read_text())["jobs"]["tpose-B-s0"]
+    b = json.loads((tmp_path / "ray" / "manifest.json").read_text())["jobs"]["tpose-B-s0"]
+    assert json.loads((tmp_path / "ray" / "manifest.json").read_text())["builds"][-1]["runner"] == "ray(local)"
+    pa, pb = P.load(tmp_path / "local" / a["file"]), P.load(tmp_path / "ray" / b["file"])
+    assert np.array_equal(pa.theta, pb.theta)
+    varying = {"sha256", "train_wall_s", "job_wall_s", "finished_at", "host", "train_seconds_this_call"}
+    assert {k: v for k, v in a.items() if k not in varying} == {k: v for k, v in b.items() if k not in varying}
+
+
+def test_load_gives_the_files_weights_and_their_bodies(tmp_path):
+    from pdlib import character as C
+    from pdlib import policyset
+
+    spec = tiny_spec(tmp_path)
+    assert build(tmp_path, spec) == 0
+    out = tmp_path / "tiny"
+    man = json.loads((out / "manifest.json").read_text())
+    ps = policyset.load(out / "manifest.json", split="train")
+    assert ps.labels == ["tpose-A-s0", "tpose-B-s0"] and not ps.synthetic
+    for i, job in enumerate(ps.labels):
+        pol = P.load(out / man["jobs"][job]["file"])
+        assert np.array_equal(ps.theta[i], pol.theta)
+        assert np.array_equal(ps.cond[i], C.get_morphology(job.split("-")[1]).to_array().astype(np.float32))
+        assert ps.layout == [(n, s) for n, s in pol.actor.layout()]
+    assert ps.cond_names == list(C.Morphology.names()) and ps.cond_ranges == list(C.Morphology.ranges().values())
+    assert policyset.load(out, split="test").labels == ["tpose-A+3D-s1"]
+    assert len(policyset.load(out, split=None)) == 3
+    # leave out the policies that fall more than a threshold (here: mark one as falling)
+    man["jobs"]["tpose-B-s0"]["fall_rate"] = 0.5
+    (out / "manifest.json").write_text(json.dumps(man))
+    assert policyset.load(out, max_fall_rate=0.2).labels == ["tpose-A-s0"]
+    # a set of two layouts is refused
+    big = P.BigActor(225)
+    meta = P.load(out / "tpose-A-s0.policy").meta
+    P.save(out / "tpose-A-s0.policy", big, {k: v for k, v in meta.items() if k not in ("arch", "hidden", "layout")})
+    man["jobs"]["tpose-A-s0"]["sha256"] = P.file_sha256(out / "tpose-A-s0.policy")
+    (out / "manifest.json").write_text(json.dumps(man))
+    with pytest.raises(ValueError, match="one layout"):
+        policyset.load(out, split=None)
+    with pytest.raises(FileNotFoundError, match="no set"):
+        policyset.load("no_such_set")
