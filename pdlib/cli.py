@@ -11,12 +11,93 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Callable
 
 from pdlib import __version__
 from pdlib.config import PROFILES
+
+####################################################################################################
+# Argument types: every value is checked while parsing, before a command creates anything
+####################################################################################################
+
+
+def _number(text: str, kind=float, low=None, high=None, low_open=False, what="a number"):
+    try:
+        v = kind(text)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+    if kind is float and not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}")
+    if low is not None and (v <= low if low_open else v < low) or high is not None and v > high:
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}")
+    return v
+
+
+def pos_int(text):
+    return _number(text, int, 1, what="a positive integer")
+
+
+def nonneg_int(text):
+    return _number(text, int, 0, what="an integer >= 0")
+
+
+def pos_float(text):
+    return _number(text, float, 0.0, low_open=True, what="a finite number > 0")
+
+
+def nonneg_float(text):
+    return _number(text, float, 0.0, what="a finite number >= 0")
+
+
+def unit_float(text):
+    return _number(text, float, 0.0, 1.0, what="a number in [0, 1]")
+
+
+def samples_arg(text):
+    try:
+        return parse_samples(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix("--samples ")) from None
+
+
+def body_arg(text):
+    """A body in the kit's syntax (``character.get_morphology``), kept as text."""
+    from pdlib import character
+
+    try:
+        character.get_morphology(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
+def terrain_arg(text):
+    from pdlib.terrain import Terrain
+
+    try:
+        Terrain.parse(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
+def motion_arg(text):
+    from pdlib import motion
+
+    known = motion.known_motions()
+    if text not in known:
+        raise argparse.ArgumentTypeError(f"unknown motion {text!r}: use one of {', '.join(known)}")
+    return text
+
+
+class Parser(argparse.ArgumentParser):
+    """Errors in one line on stderr (exit status 2), never the usage block."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 ####################################################################################################
 # info
@@ -91,7 +172,7 @@ def _add_bench(sub) -> None:
     p = sub.add_parser("bench", help="micro-benchmarks; --json prints one JSON line")
     p.add_argument("target", choices=sorted(BENCH_TARGETS) or None)
     p.add_argument("--json", action="store_true", help="print one JSON line")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=nonneg_int, default=0)
     p.set_defaults(func=_cmd_bench)
 
 
@@ -177,8 +258,8 @@ def _add_dm(sub) -> None:
     def common(q):
         q.add_argument("--profile", choices=PROFILES, default=None, help="budget (default $PDLIB_PROFILE or full)")
         q.add_argument("--out", default=None, help="run folder with checkpoint.pt (default runs/dm_<profile>)")
-        q.add_argument("--seed", type=int, default=0)
-        q.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+        q.add_argument("--seed", type=nonneg_int, default=0)
+        q.add_argument("--threads", type=pos_int, default=None, help="torch CPU threads (default: torch's)")
 
     t = dsub.add_parser("train", help="train a DiT on a policy set (DDPM, 300 steps)")
     common(t)
@@ -186,24 +267,24 @@ def _add_dm(sub) -> None:
     t.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
     t.add_argument("--data", default="synthetic",
                    help="a built set (walk_morph; several: walk_morph,walk_terrain), a PolicySet .npz file, or 'synthetic'")
-    t.add_argument("--max-fall-rate", type=float, default=None,
+    t.add_argument("--max-fall-rate", type=unit_float, default=None,
                    help="leave out the set's policies that fell more often than this (e.g. 0.2)")
-    t.add_argument("--n", type=int, default=None, help="synthetic policies (quick 8, full 40)")
+    t.add_argument("--n", type=pos_int, default=None, help="synthetic policies (quick 8, full 40)")
     t.add_argument("--cond-kind", choices=("morph", "morph_terrain", "motion"), default="morph", help="synthetic set's condition")
     t.add_argument("--cond", choices=("scalar", "onehot", "pca", "none"), default=None, help="condition encoding")
     t.add_argument("--target", choices=("x0", "epsilon"), default="x0", help="what the DiT predicts")
-    t.add_argument("--steps", type=int, default=None)
-    t.add_argument("--batch-size", type=int, default=None)
-    t.add_argument("--lr", type=float, default=None)
-    t.add_argument("--chunk-size", type=int, default=None, help="split layers into tokens of at most this many numbers")
+    t.add_argument("--steps", type=pos_int, default=None)
+    t.add_argument("--batch-size", type=pos_int, default=None)
+    t.add_argument("--lr", type=pos_float, default=None)
+    t.add_argument("--chunk-size", type=pos_int, default=None, help="split layers into tokens of at most this many numbers")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_dm_train)
 
     s = dsub.add_parser("sample", help="sample policies by DDIM at the validation (or training) conditions")
     common(s)
-    s.add_argument("--n", type=int, default=64, help="policies to sample")
-    s.add_argument("--ddim-steps", type=int, default=50)
-    s.add_argument("--eta", type=float, default=0.0, help="DDIM eta: 0 deterministic, 1 DDPM-like")
+    s.add_argument("--n", type=pos_int, default=64, help="policies to sample")
+    s.add_argument("--ddim-steps", type=pos_int, default=50)
+    s.add_argument("--eta", type=unit_float, default=0.0, help="DDIM eta: 0 deterministic, 1 DDPM-like")
     s.add_argument("--at", choices=("val", "train"), default="val", help="whose conditions to sample at")
     s.set_defaults(func=_cmd_dm_sample)
 
@@ -278,9 +359,13 @@ def train_from_args(args: argparse.Namespace, meta: dict | None = None):
 
     if args.lr_actor is not None and not args.lr_actor > 0:
         raise ValueError(f"--lr-actor must be > 0, got {args.lr_actor}")
+    from pdlib import policy
+
     cnp = None if args.cnp in (None, "none") else args.cnp
     if cnp == "tpose":
         cnp = "base/tpose"
+    if cnp is not None:
+        policy.resolve(cnp)  # a missing CNP is an error before the run folder exists
     env_cfg = env.EnvConfig(motion=args.motion, morph=args.morph, terrain=args.terrain, reward=args.reward,
                             pose_reward=args.pose_reward, fall_height=args.fall_height,
                             max_root_drift=args.max_root_drift, max_pose_error=args.max_pose_error,
@@ -312,41 +397,41 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _add_train(sub) -> None:
     p = sub.add_parser("train", help="train an imitation policy with PPO (+ CNP); resumable")
-    p.add_argument("--motion", default="walk", help="clip name or 'tpose'")
-    p.add_argument("--morph", default="A", help="preset letter A-J or 'A+X'")
-    p.add_argument("--terrain", default="flat", help="'flat' or 'SCALE,DEPTH[,SEED]'")
+    p.add_argument("--motion", type=motion_arg, default="walk", help="clip name or 'tpose'")
+    p.add_argument("--morph", type=body_arg, default="A", help="body: preset letter A-J, 'A+X', 'A+3X' or 'height=1.8,thigh=0.28'")
+    p.add_argument("--terrain", type=terrain_arg, default="flat", help="'flat' or 'SCALE,DEPTH[,SEED]'")
     p.add_argument("--cnp", default="tpose", help="CNP policy file or shipped name ('tpose' = base/tpose; 'none')")
-    p.add_argument("--cnp-lambda", type=float, default=0.02, help="CNP weight (paper: 0.02)")
+    p.add_argument("--cnp-lambda", type=nonneg_float, default=0.02, help="CNP weight (paper: 0.02)")
     p.add_argument("--cnp-recentre", default="auto", choices=["auto", "always", "never"],
                    help="shift the CNP's output bias to the clip's mean pose (auto: if the CNP's motion differs)")
     p.add_argument("--cnp-in-adam", action="store_true",
                    help="add the CNP term to Adam's loss instead of a decoupled step (measured: worse, see README)")
     p.add_argument("--pose-reward", default="hinge", choices=["hinge", "rotation"],
                    help="pose term: per-hinge errors, or per-joint rotation angles as DeepMimic (used for dance_a)")
-    p.add_argument("--fall-height", type=float, default=0.5, metavar="M",
+    p.add_argument("--fall-height", type=pos_float, default=0.5, metavar="M",
                    help="end a training episode when the root is M metres below the reference's "
                         "(evaluation always uses 0.5)")
-    p.add_argument("--max-root-drift", type=float, default=None, metavar="M",
+    p.add_argument("--max-root-drift", type=pos_float, default=None, metavar="M",
                    help="also end a training episode when the root strays M metres from the reference path "
                         "(used for cartwheel; evaluation never does)")
-    p.add_argument("--max-pose-error", type=float, default=None, metavar="M",
+    p.add_argument("--max-pose-error", type=pos_float, default=None, metavar="M",
                    help="also end a training episode when the pose error (the evaluation's tracking error) "
                         "exceeds M metres (evaluation never does)")
-    p.add_argument("--max-trunk-drop", type=float, default=None, metavar="M",
+    p.add_argument("--max-trunk-drop", type=pos_float, default=None, metavar="M",
                    help="also end a training episode when the root, chest or neck is M metres below the "
                         "reference's height for it (tried for cartwheel; evaluation never does)")
-    p.add_argument("--samples", default="20M", help="environment steps, e.g. 500k, 20M")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--samples", type=samples_arg, default="20M", help="environment steps, e.g. 500k, 20M")
+    p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--arch", default="compact", choices=["compact", "big"])
     p.add_argument("--reward", default="tracking", choices=["tracking", "amp"])
-    p.add_argument("--num-envs", type=int, default=128)
-    p.add_argument("--threads", type=int, default=None,
+    p.add_argument("--num-envs", type=pos_int, default=128)
+    p.add_argument("--threads", type=pos_int, default=None,
                    help="threads of the physics pool (default: every core; the set builder splits the cores)")
-    p.add_argument("--lr-actor", type=float, default=None,
+    p.add_argument("--lr-actor", type=pos_float, default=None,
                    help="actor step size (default 1e-4, PPOConfig; the output bias gets x bias_lr_mult); "
                         "on resume it replaces the checkpoint's")
-    p.add_argument("--max-minutes", type=float, default=None, help="stop after this much training wall time")
-    p.add_argument("--snapshot-minutes", type=float, default=0.0, help="keep a policy snapshot this often")
+    p.add_argument("--max-minutes", type=pos_float, default=None, help="stop after this much training wall time")
+    p.add_argument("--snapshot-minutes", type=nonneg_float, default=0.0, help="keep a policy snapshot this often")
     p.add_argument("--name", default=None, help="policy file name (default: the motion)")
     p.add_argument("--out", required=True, help="run folder (checkpoint.pt, log.csv, <name>.policy)")
     p.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
@@ -377,11 +462,11 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 def _add_eval(sub) -> None:
     p = sub.add_parser("eval", help="evaluate a policy file: fall rate and tracking error over rollouts")
     p.add_argument("file", help="policy file, or a shipped name such as base/walk")
-    p.add_argument("--rollouts", type=int, default=256)
-    p.add_argument("--seconds", type=float, default=10.0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--morph", default=None, help="run on another body (the naive default-policy baseline)")
-    p.add_argument("--motion", default=None, help="score against another clip (e.g. a standing policy on walk)")
+    p.add_argument("--rollouts", type=pos_int, default=256)
+    p.add_argument("--seconds", type=pos_float, default=10.0)
+    p.add_argument("--seed", type=nonneg_int, default=0)
+    p.add_argument("--morph", type=body_arg, default=None, help="run on another body (the naive default-policy baseline)")
+    p.add_argument("--motion", type=motion_arg, default=None, help="score against another clip (e.g. a standing policy on walk)")
     p.add_argument("--json", action="store_true", help="print one JSON line")
     p.add_argument("--save", action="store_true", help="store the result in the policy file's metadata")
     p.add_argument("--no-motion-metrics", action="store_true", help="skip DTW and FMD (faster)")
@@ -409,9 +494,9 @@ def _cmd_curve(args: argparse.Namespace) -> int:
 def _add_curve(sub) -> None:
     p = sub.add_parser("curve", help="quality against wall time: evaluate a run's snapshots (JSON lines)")
     p.add_argument("run", help="run folder of `pdlib train` (its snapshots/ and final policy)")
-    p.add_argument("--rollouts", type=int, default=64, help="rollouts per snapshot")
-    p.add_argument("--seconds", type=float, default=10.0)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rollouts", type=pos_int, default=64, help="rollouts per snapshot")
+    p.add_argument("--seconds", type=pos_float, default=10.0)
+    p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--into", default=None, help="add the rows to this curves JSON ({label: rows})")
     p.add_argument("--label", default=None, help="the rows' label in --into (default: the run folder's name)")
     p.set_defaults(func=_cmd_curve)
@@ -498,7 +583,7 @@ def _add_set(sub) -> None:
                                                    "shipped spec, else <spec folder>/<name>)")
         q.add_argument("--runs", default=None, help="where the jobs' run folders go (default runs/sets/<name>)")
         if name == "build":
-            q.add_argument("--workers", type=int, default=1, help="jobs run at once; the cores are split between them")
+            q.add_argument("--workers", type=pos_int, default=1, help="jobs run at once; the cores are split between them")
             q.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
                            help="run the jobs as Ray tasks: a local Ray, or the cluster at ADDRESS (e.g. auto)")
             q.add_argument("--only", nargs="+", default=None, metavar="JOB", help="build just these jobs")
@@ -525,9 +610,10 @@ COMMANDS = [_add_info, _add_reproduce, _add_train, _add_eval, _add_curve, _add_p
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="pdlib", description=__doc__.splitlines()[0])
+    parser = Parser(prog="pdlib", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"pdlib {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     for add in COMMANDS:
         add(sub)
     return parser
@@ -537,10 +623,25 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError, ImportError) as e:
+    except (ValueError, FileNotFoundError, ImportError, OSError) as e:
         # Bad input and missing pieces get one clear line, not a traceback.
-        print(f"pdlib {args.command}: error: {e}", file=sys.stderr)
+        if args.debug:
+            raise
+        print(f"pdlib {args.command}: error: {_one_line(e)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"pdlib {args.command}: interrupted (what was finished is kept; rerun to resume)", file=sys.stderr)
+        return 130
+    except Exception as e:  # noqa: BLE001 - a bug of ours: still one line, the traceback on request
+        if args.debug:
+            raise
+        print(f"pdlib {args.command}: internal error: {type(e).__name__}: {_one_line(e)} (rerun with "
+              "pdlib --debug ... for the traceback, and please report it)", file=sys.stderr)  # fmt: skip
+        return 2
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split()) or type(e).__name__
 
 
 if __name__ == "__main__":

@@ -185,3 +185,26 @@ def test_a_copied_run_folder_resumes_its_snapshot_schedule(tmp_path):
     ppo.train(EnvConfig(motion="tpose"), tiny_cfg(samples=4 * 8 * 16, snapshot_every_s=100.0), out, progress=False)
     assert not (out / "snapshots").exists() or not list((out / "snapshots").glob("*.policy"))
     assert ppo.load_log(out / "log.csv")[-1]["wall_s"] < 1100  # no multiple of 100 s was passed
+
+
+def test_resume_refuses_a_run_folder_of_another_run(tmp_path, capsys):
+    """`pdlib train --motion walk` into a T-pose run folder must not continue the T-pose run."""
+    from pdlib import cli
+
+    out = tmp_path / "tp"
+    base = ["train", "--motion", "tpose", "--cnp", "none", "--samples", "256", "--num-envs", "8", "--out", str(out),
+            "--no-progress"]  # fmt: skip
+    assert cli.main(base) == 0
+    before = (out / "log.csv").read_text()
+    capsys.readouterr()
+    walk = [a if a != "tpose" else "walk" for a in base]
+    assert cli.main(walk) == 2
+    err = capsys.readouterr().err
+    assert "holds a checkpoint of another run" in err and "motion: checkpoint tpose, now walk" in err
+    assert cli.main(base + ["--arch", "big"]) == 2
+    assert "arch: checkpoint compact, now big" in capsys.readouterr().err
+    assert cli.main(base + ["--morph", "D"]) == 2
+    assert "morphology" in capsys.readouterr().err
+    assert (out / "log.csv").read_text() == before and not (out / "walk.policy").exists()
+    assert cli.main(walk + ["--restart"]) == 0  # starting over is explicit
+    assert (out / "walk.policy").exists()
