@@ -339,7 +339,7 @@ def parse_samples(text: str) -> int:
 
 
 # options of `pdlib train` that say where and how verbosely, not what is trained (not in a recipe)
-_NOT_RECIPE = ("command", "func", "out", "restart", "no_progress", "debug")
+_NOT_RECIPE = ("command", "func", "out", "restart", "no_progress", "debug", "recipe", "threads")
 
 
 def train_recipe(args: argparse.Namespace) -> dict:
@@ -350,6 +350,56 @@ def train_recipe(args: argparse.Namespace) -> dict:
     rec = {k: v for k, v in vars(args).items() if k not in _NOT_RECIPE}
     rec["code_version"] = code_version()
     return rec
+
+
+def read_recipe(path: str) -> dict:
+    """The train options of a recipe: a ``.toml`` file of ``pdlib train`` options, or a policy file
+    (its metadata's ``recipe``). Unknown option names are an error naming them."""
+    import tomllib
+
+    from pdlib import policy
+
+    p = Path(path)
+    if p.suffix == ".toml":
+        if not p.is_file():
+            raise FileNotFoundError(f"no recipe file {p}")
+        try:
+            rec = tomllib.loads(p.read_text())
+        except tomllib.TOMLDecodeError as e:
+            raise ValueError(f"recipe {p} is not valid TOML ({e})") from None
+    else:
+        meta = policy.load(policy.resolve(path)).meta
+        if "recipe" not in meta:
+            raise ValueError(f"{path} holds no recipe (trained before recipes were recorded): see its .recipe.toml")
+        rec = dict(meta["recipe"])
+    rec.pop("code_version", None)
+    known = train_option_names() - {"out", "restart", "no_progress"}
+    unknown = sorted(k for k in rec if k.replace("-", "_") not in known)
+    if unknown:
+        raise ValueError(f"recipe {path}: unknown train options {unknown} (known: {', '.join(sorted(known))})")
+    return {k.replace("-", "_"): v for k, v in rec.items()}
+
+
+def recipe_argv(rec: dict) -> list[str]:
+    """Train options as command-line flags (so they are checked as if typed)."""
+    out = []
+    for k, v in rec.items():
+        flag = "--" + k.replace("_", "-")
+        if isinstance(v, bool):
+            out += [flag] if v else []
+        elif v is not None:
+            out += [flag, str(v)]
+    return out
+
+
+def recipe_toml(rec: dict) -> str:
+    """A recipe as the text of a ``.toml`` file (what ``pdlib train --recipe`` reads)."""
+    lines = []
+    for k, v in rec.items():
+        if v is None:
+            continue
+        lines.append(f"{k} = {json.dumps(v)}")
+    return "\n".join(lines) + "\n"
 
 
 def train_from_args(args: argparse.Namespace, meta: dict | None = None):
@@ -387,7 +437,8 @@ def train_option_names() -> set[str]:
     sub = argparse.ArgumentParser().add_subparsers()
     _add_train(sub)
     p = sub.choices["train"]
-    return {a.dest for a in p._actions if a.dest not in ("help",)} - set(_NOT_RECIPE) | {"out", "restart", "no_progress"}
+    return {a.dest for a in p._actions if a.dest not in ("help",)} - set(_NOT_RECIPE) | {"out", "restart", "no_progress",
+                                                                                   "threads"}
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -434,6 +485,9 @@ def _add_train(sub) -> None:
     p.add_argument("--snapshot-minutes", type=nonneg_float, default=0.0, help="keep a policy snapshot this often")
     p.add_argument("--name", default=None, help="policy file name (default: the motion)")
     p.add_argument("--out", required=True, help="run folder (checkpoint.pt, log.csv, <name>.policy)")
+    p.add_argument("--recipe", default=None, metavar="FILE",
+                   help="take every option from a recipe (a .toml of train options, or a policy file, whose "
+                        "metadata holds the recipe that made it); options given here override it")
     p.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_train)
@@ -514,6 +568,9 @@ def _cmd_policy(args: argparse.Namespace) -> int:
 
     for f in args.files:
         path = policy.resolve(f)
+        if args.policy_command == "recipe":
+            print(f"# pdlib train --recipe FILE --out DIR: reruns {path.name}\n" + recipe_toml(read_recipe(str(path))), end="")
+            continue
         if args.policy_command == "upgrade":
             print(f"{path}: {'upgraded to' if policy.upgrade(path) else 'already'} format version {policy.VERSION}")
         else:
@@ -532,7 +589,8 @@ def _add_policy(sub) -> None:
     p = sub.add_parser("policy", help="check or upgrade policy files")
     psub = p.add_subparsers(dest="policy_command", required=True)
     for name, text in (("check", "load each file and check every byte and field (exit 2 on the first bad one)"),
-                       ("upgrade", "rewrite version-1 files as version 2 (metadata covered by the checksum)")):  # fmt: skip
+                       ("upgrade", "rewrite version-1 files as version 2 (metadata covered by the checksum)"),
+                       ("recipe", "print the training recipe stored in a policy file, as a .toml for --recipe")):  # fmt: skip
         q = psub.add_parser(name, help=text)
         q.add_argument("files", nargs="+", help="policy files or shipped names (base/walk)")
         q.set_defaults(func=_cmd_policy)
@@ -620,7 +678,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    if getattr(args, "recipe", None):
+        try:  # the recipe's options first, the ones typed here after them (argparse: the last one wins)
+            extra = recipe_argv(read_recipe(args.recipe))
+        except (ValueError, FileNotFoundError) as e:
+            print(f"pdlib train: error: {_one_line(e)}", file=sys.stderr)
+            return 2
+        i = argv.index("train") + 1
+        args = build_parser().parse_args(argv[:i] + extra + argv[i:])
     try:
         return args.func(args)
     except (ValueError, FileNotFoundError, ImportError, OSError) as e:

@@ -208,3 +208,26 @@ def test_resume_refuses_a_run_folder_of_another_run(tmp_path, capsys):
     assert (out / "log.csv").read_text() == before and not (out / "walk.policy").exists()
     assert cli.main(walk + ["--restart"]) == 0  # starting over is explicit
     assert (out / "walk.policy").exists()
+
+
+def test_a_recipe_reruns_the_policy_that_recorded_it(tmp_path, capsys):
+    from pdlib import cli
+
+    args = ["train", "--motion", "tpose", "--cnp", "none", "--samples", "512", "--num-envs", "8", "--seed", "3",
+            "--out", str(tmp_path / "a"), "--no-progress"]  # fmt: skip
+    assert cli.main(args) == 0
+    first = P.load(tmp_path / "a" / "tpose.policy")
+    assert first.meta["recipe"]["seed"] == 3 and first.meta["recipe"]["code_version"].startswith("pdlib ")
+    capsys.readouterr()
+    assert cli.main(["policy", "recipe", str(tmp_path / "a" / "tpose.policy")]) == 0
+    (tmp_path / "r.toml").write_text(capsys.readouterr().out)
+    assert cli.main(["train", "--recipe", str(tmp_path / "r.toml"), "--out", str(tmp_path / "b"), "--no-progress"]) == 0
+    assert np.array_equal(P.load(tmp_path / "b" / "tpose.policy").theta, first.theta)  # seeded: the same policy
+    # the policy file itself is a recipe; options typed after it win
+    assert cli.main(["train", "--recipe", str(tmp_path / "a" / "tpose.policy"), "--seed", "4", "--out",
+                     str(tmp_path / "c"), "--no-progress"]) == 0  # fmt: skip
+    assert P.load(tmp_path / "c" / "tpose.policy").meta["seed"] == 4
+    (tmp_path / "bad.toml").write_text('motion = "tpose"\nwings = 2\n')
+    capsys.readouterr()
+    assert cli.main(["train", "--recipe", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "d")]) == 2
+    assert "unknown train options ['wings']" in capsys.readouterr().err and not (tmp_path / "d").exists()
