@@ -49,10 +49,15 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     ``fall_rate_defined``, ``mean_tracking_error``, ``wall_s``; with ``record``,
     ``sim_pos``/``sim_quat``/``ref_pos``/``ref_quat`` lists of (T_i, 15, 3|4) body trajectories.
 
-    With ``motion_metrics`` also ``dtw`` (n,) metres and ``fmd`` (paper Sec. 4): each rollout's
-    cube point cloud (the frames it survived) against the reference over the whole ``seconds``
-    from the same start -- already retargeted to the body and aligned with the start, since the
-    character starts on it -- and FMD between all rollouts' windows and the reference's.
+    With ``motion_metrics`` also ``dtw`` (n,) metres and ``fmd`` (paper Sec. 4). DTW protocol:
+    each rollout's cube point cloud against the reference's over the *same time span* from the
+    same start (already retargeted to the body and aligned with the start, since the character
+    starts on it): a rollout that falls after 1.8 s is compared with the reference's first 1.8 s.
+    The paper scores DTW "for successful policies" and divides by the shorter sequence's length;
+    against the whole 10-s reference one fall at 1.8 s scored 21.9 m although its tracking error
+    was 0.15 m, and lifted the mean DTW of 16 walk rollouts from 0.71 to 2.03. The fall itself is
+    what the fall rate counts; ``dtw_no_fall`` holds the rollouts that did not fall (NaN for the
+    others), the paper's "successful" ones. FMD: all rollouts' windows against the clip's.
     """
     if motion_metrics:
         record = True
@@ -126,7 +131,7 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     if record:
         out.update(rec)
     if motion_metrics:
-        out.update(_motion_metrics(pol, rec, env_overrides))
+        out.update(_motion_metrics(pol, rec, env_overrides, fell))
     return out
 
 
@@ -146,8 +151,11 @@ def summary(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, m
                                            for f in fall_rate_by_phase(res["fell"], res["start_phase"])]  # fmt: skip
         out["fall_causes"] = res["fall_causes"]
     if "dtw_mean" in res:
+        nf = res["dtw_no_fall"]
         out.update(dtw_mean=round(res["dtw_mean"], 5), dtw_std=round(res["dtw_std"], 5),
-                   dtw_median=round(float(np.nanmedian(res["dtw"])), 5), fmd=round(res["fmd"], 4))
+                   dtw_median=round(float(np.nanmedian(res["dtw"])), 5),
+                   dtw_median_no_fall=round(float(np.nanmedian(nf)), 5) if np.isfinite(nf).any() else None,
+                   fmd=round(res["fmd"], 4), dtw_protocol="same time span as the rollout survived")  # fmt: skip
     return out
 
 
@@ -187,8 +195,9 @@ def fall_rate_by_phase(fell: np.ndarray, start_phase: np.ndarray, bins: int = 10
 FMD_STRIDE = 17  # frames between the simulated windows pooled for FMD (window K = 34)
 
 
-def _motion_metrics(pol: P.Policy, rec: dict, env_overrides: dict) -> dict:
-    """DTW per rollout and the pooled FMD, from recorded body trajectories."""
+def _motion_metrics(pol: P.Policy, rec: dict, env_overrides: dict, fell: np.ndarray) -> dict:
+    """DTW per rollout (against the reference over the same span) and the pooled FMD, from
+    recorded body trajectories."""
     from pdlib import fmd as F
     from pdlib import metrics as Mx
 
@@ -196,7 +205,8 @@ def _motion_metrics(pol: P.Policy, rec: dict, env_overrides: dict) -> dict:
     centres = M.cube_centres(cfg.morph)
     keep = [i for i, p in enumerate(rec["sim_pos"]) if len(p) >= 2]
     sims = [M.point_cloud_from_poses(rec["sim_pos"][i], rec["sim_quat"][i], centres) for i in keep]
-    refs = [M.point_cloud_from_poses(rec["ref_pos"][i], rec["ref_quat"][i], centres) for i in keep]
+    refs = [M.point_cloud_from_poses(rec["ref_pos"][i][: len(rec["sim_pos"][i])],
+                                     rec["ref_quat"][i][: len(rec["sim_pos"][i])], centres) for i in keep]  # fmt: skip
     dtw = np.full(len(rec["sim_pos"]), np.nan)
     dtw[keep] = Mx.dtw_distance_batch(sims, refs)
     enc = F.load_encoder()
@@ -208,7 +218,9 @@ def _motion_metrics(pol: P.Policy, rec: dict, env_overrides: dict) -> dict:
         fmd_value = float(F.frechet_distance(*enc.stats(long_sims, FMD_STRIDE), *enc.stats(ref_cloud, 1)))
     else:
         fmd_value = float("nan")
-    return dict(dtw=dtw, dtw_mean=float(np.nanmean(dtw)), dtw_std=float(np.nanstd(dtw)), fmd=fmd_value)
+    dtw_no_fall = np.where(fell, np.nan, dtw)
+    return dict(dtw=dtw, dtw_mean=float(np.nanmean(dtw)), dtw_std=float(np.nanstd(dtw)), dtw_no_fall=dtw_no_fall,
+                fmd=fmd_value)  # fmt: skip
 
 
 def snapshot_curve(run_dir, n: int = 64, seconds: float = 10.0, seed: int = 0) -> list[dict]:

@@ -85,7 +85,12 @@ def test_standing_policy_scores_worse_dtw_on_walk_than_the_walk_policy():
     """Issue 5: a policy that only holds a pose is far from the walk; the trained walk is near."""
     walk = evaluate.rollouts(P.load(P.resolve("base/walk")), n=4, seconds=2.0, motion_metrics=True)
     still = evaluate.rollouts(P.load(P.resolve("base/tpose")), n=4, seconds=2.0, motion_metrics=True, motion="walk")
-    assert np.nanmedian(still["dtw"]) > 5 * np.nanmedian(walk["dtw"])
+    # it falls within about 1 s (what the fall rate counts); its DTW over that second is still worse
+    assert still["fell"].all() and np.nanmedian(still["dtw"]) > 1.5 * np.nanmedian(walk["dtw"])
+    # kept standing for the whole 2 s (no early termination), it is far from the walk
+    held = evaluate.rollouts(P.load(P.resolve("base/tpose")), n=4, seconds=2.0, motion_metrics=True, motion="walk",
+                             early_termination=False)  # fmt: skip
+    assert np.nanmedian(held["dtw"]) > 5 * np.nanmedian(walk["dtw"])
     assert np.isfinite(walk["fmd"])
     # the standing character usually falls before one 34-frame FMD window: then FMD is undefined
     assert not np.isfinite(still["fmd"]) or walk["fmd"] < still["fmd"]
@@ -109,3 +114,26 @@ def test_fall_rate_metric():
     assert still_on_walk["fall_rate"] == 1.0  # holding a T-pose while the walk moves on: it falls
     crawl = metrics.fall_rate("base/tpose", n=2, seconds=0.5, motion="crawl")
     assert crawl["fall_rate"] == 0.0 and not crawl["defined"]
+
+
+def test_dtw_of_a_fallen_rollout_is_taken_over_the_span_it_survived():
+    """One fall must not dominate: its DTW compares the frames it lived with the same frames of
+    the reference (issue: a fall at 1.8 s scored 21.9 m against the whole 10-s reference)."""
+    from pdlib import metrics as Mx
+    from pdlib import motion as M
+
+    pol = P.load(P.resolve("base/walk"))
+    res = evaluate.rollouts(pol, n=6, seconds=3.0, seed=0, motion_metrics=True, morph="D")  # the naive baseline falls
+    fell = np.flatnonzero(res["fell"])
+    assert len(fell) >= 1
+    centres = M.cube_centres(evaluate.env_config_for(pol, morph="D").morph)
+    for i in fell:
+        n = len(res["sim_pos"][i])
+        assert n < 90  # it fell before the 3 s
+        sim = M.point_cloud_from_poses(res["sim_pos"][i], res["sim_quat"][i], centres)
+        ref = M.point_cloud_from_poses(res["ref_pos"][i][:n], res["ref_quat"][i][:n], centres)
+        assert res["dtw"][i] == pytest.approx(Mx.dtw_distance_batch([sim], [ref])[0])
+        assert np.isnan(res["dtw_no_fall"][i])
+    whole = M.point_cloud_from_poses(res["ref_pos"][fell[0]], res["ref_quat"][fell[0]], centres)
+    short = M.point_cloud_from_poses(res["sim_pos"][fell[0]], res["sim_quat"][fell[0]], centres)
+    assert res["dtw"][fell[0]] < Mx.dtw_distance_batch([short], [whole])[0]  # the old protocol scored it worse
