@@ -9,6 +9,11 @@
 * ``ratio = env_steps_per_s * substeps / raw_physics_steps_per_s`` (1.0 = no overhead at all).
 
 Each is the median of ``repeats`` timings taken in the same process, one after the other.
+
+``train()`` measures a fixed short ``pdlib train`` run (its defaults: walk on A from the T-pose
+CNP, 128 characters, horizon 32) and, in the same process, the raw physics limit in samples/s
+(raw physics steps/s over ``substeps``); it reports their ratio and where the wall time went
+(:data:`pdlib.ppo.PHASES`, summing to the total).
 """
 
 from __future__ import annotations
@@ -19,7 +24,8 @@ import time
 import numpy as np
 
 
-def sim(num_envs: int = 128, control_steps: int = 60, repeats: int = 3, seed: int = 0, motion: str = "walk") -> dict:
+def sim(num_envs: int = 128, control_steps: int = 60, repeats: int = 3, seed: int = 0, motion: str = "walk",
+        threads: int | None = None) -> dict:
     import torch
     from mujoco import rollout
 
@@ -27,7 +33,8 @@ def sim(num_envs: int = 128, control_steps: int = 60, repeats: int = 3, seed: in
     from pdlib.policy import CompactActor
 
     torch.set_num_threads(1)
-    env = ImitationEnv(EnvConfig(motion=motion, num_envs=num_envs, seed=seed))
+    env = ImitationEnv(EnvConfig(motion=motion, num_envs=num_envs, seed=seed,
+                                 **({} if threads is None else dict(nthread=threads))))  # fmt: skip
     actor = CompactActor(env.obs_dim)
     with torch.no_grad():
         actor.pi[-1].bias.copy_(torch.as_tensor(env.mean_pose(), dtype=torch.float32))
@@ -61,4 +68,32 @@ def sim(num_envs: int = 128, control_steps: int = 60, repeats: int = 3, seed: in
         motion=motion, num_envs=num_envs, substeps=sub, timestep_s=env.timestep, threads=env.cfg.nthread,
         cpu_count=os.cpu_count(), raw_physics_steps_per_s=round(raw_s, 1), env_steps_per_s=round(env_s, 1),
         ratio=round(env_s * sub / raw_s, 3),
+    )  # fmt: skip
+
+
+def train(iterations: int = 40, seed: int = 0, threads: int | None = None) -> dict:
+    """Samples/s of a short training run against the physics limit, with a breakdown by phase."""
+    import tempfile
+
+    import torch
+
+    from pdlib import ppo
+    from pdlib.env import EnvConfig
+
+    env_cfg = EnvConfig(motion="walk", **({} if threads is None else dict(nthread=threads)))
+    cfg = ppo.PPOConfig(seed=seed)
+    cfg.samples = iterations * cfg.batch
+    timing: dict = {}
+    with tempfile.TemporaryDirectory() as d:
+        ppo.train(env_cfg, cfg, d, cnp="base/tpose", resume=False, progress=False, timing=timing)
+    torch.set_num_threads(cfg.torch_threads)
+    limit = sim(num_envs=cfg.num_envs, control_steps=30, repeats=3, seed=seed, threads=threads)
+    samples_per_s = timing["samples"] / timing["total"]
+    limit_samples = limit["raw_physics_steps_per_s"] / limit["substeps"]
+    phases = {k: timing[k] for k in ppo.PHASES}
+    return dict(
+        iterations=iterations, samples=timing["samples"], wall_s=timing["total"], samples_per_s=round(samples_per_s, 1),
+        physics_limit_samples_per_s=round(limit_samples, 1), ratio=round(samples_per_s / limit_samples, 3),
+        threads=limit["threads"], breakdown_s=phases, breakdown_share={k: round(v / timing["total"], 3) for k, v in phases.items()},
+        breakdown_sum_s=round(sum(phases.values()), 3),
     )  # fmt: skip

@@ -173,6 +173,9 @@ def _add_bench(sub) -> None:
     p.add_argument("target", choices=sorted(BENCH_TARGETS) or None)
     p.add_argument("--json", action="store_true", help="print one JSON line")
     p.add_argument("--seed", type=nonneg_int, default=0)
+    p.add_argument("--profile", choices=PROFILES, default=None, help="train: quick 4 iterations, full 40")
+    p.add_argument("--iterations", type=pos_int, default=None, help="train: PPO iterations to time")
+    p.add_argument("--threads", type=pos_int, default=None, help="physics threads (default: every core)")
     p.set_defaults(func=_cmd_bench)
 
 
@@ -654,10 +657,21 @@ def _add_set(sub) -> None:
 def _bench_sim(args: argparse.Namespace) -> dict:
     from pdlib import bench
 
-    return bench.sim(seed=args.seed)
+    return bench.sim(seed=args.seed, threads=args.threads)
 
 
 BENCH_TARGETS["sim"] = _bench_sim
+
+
+def _bench_train(args: argparse.Namespace) -> dict:
+    from pdlib import bench
+    from pdlib.config import get_profile
+
+    its = args.iterations or (4 if get_profile(args.profile) == "quick" else 40)
+    return bench.train(iterations=its, seed=args.seed, threads=args.threads)
+
+
+BENCH_TARGETS["train"] = _bench_train
 
 
 ####################################################################################################

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import copy
 import os
+import time
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -408,6 +409,8 @@ class ImitationEnv:
         self.origin = np.zeros((N, 3))  # ground offset of each env's reference (terrain)
         self._last_sens = np.zeros((N, m0.nsensordata))
         self.key_idx = [C.BODY_NAMES.index(b) for b in KEY_BODIES]
+        self.seconds_physics = 0.0  # wall time inside the substeps' mujoco.rollout calls (pdlib bench train)
+        self.seconds_sensing = 0.0  # wall time inside the sensing call of each step
 
     # ------------------------------------------------------------------------------------------
     @property
@@ -559,11 +562,15 @@ class ImitationEnv:
         if act.shape != (self.num_envs, ACT_DIM):
             raise ValueError(f"act must have shape ({self.num_envs}, {ACT_DIM}), got {act.shape}")
         self._ctrl[:] = act[:, None, :]
+        t0 = time.perf_counter()
         self._pool.rollout(self.models, self._datas, self._state, self._ctrl, nstep=self.cfg.substeps,
                            state=self._out_state, sensordata=self._out_sens, skip_checks=True)  # fmt: skip
         t_before = self._state[:, 0].copy()
         self._state[:] = self._out_state[:, -1]
+        t1 = time.perf_counter()
         sens = self.sense()
+        self.seconds_physics += t1 - t0
+        self.seconds_sensing += time.perf_counter() - t1
         # MuJoCo resets a diverged simulation (NaN/huge accelerations) to the model's default
         # state, time 0: a time that did not advance by one control step is such a reset
         diverged = np.abs(self._state[:, 0] - t_before - self.cfg.substeps * self.timestep) > 0.5 * self.timestep

@@ -222,13 +222,21 @@ def _write_log(path: Path, rows: list[dict]):
         w.writerows(rows)
 
 
+PHASES = ("physics", "sensing", "obs_reward", "policy_forward", "gae", "actor_update", "critic_update",
+          "log_checkpoint", "other")  # fmt: skip
+"""The parts of a training run's wall time that ``timing`` reports (``pdlib bench train``)."""
+
+
 def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Path | None = None,
-          resume: bool = True, progress: bool = True, meta: dict | None = None, name: str | None = None) -> Path:
+          resume: bool = True, progress: bool = True, meta: dict | None = None, name: str | None = None,
+          timing: dict | None = None) -> Path:
     """Train an imitation policy; returns the path of ``<out_dir>/<name>.policy``.
 
     ``cnp`` is a policy file whose theta initialises the actor and anchors the CNP term
     (``None``: random init, no CNP term -- how the T-pose CNP itself is trained). With
-    ``resume`` and a ``checkpoint.pt`` in ``out_dir``, training continues from it.
+    ``resume`` and a ``checkpoint.pt`` in ``out_dir``, training continues from it. A ``timing``
+    dict is filled with the seconds of each of :data:`PHASES` of the training loop (they sum to
+    its wall time) and ``samples``.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -303,19 +311,25 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
 
         bar = tqdm(total=cfg.samples, initial=st.samples, unit="sample", unit_scale=True, desc=name, smoothing=0.1)
     ep_len = np.zeros(N)
+    tm = dict.fromkeys(PHASES, 0.0)
+    t_loop, samples0 = time.perf_counter(), st.samples
     t_start = time.perf_counter() - st.wall_s
     while st.samples < cfg.samples and st.wall_s < cfg.max_wall_s:
         t_iter = time.perf_counter()
         finished_len, n_diverged = [], 0
         # ---- rollout ------------------------------------------------------------------------------
         for t in range(T):
+            t0 = time.perf_counter()
             o = torch.as_tensor(obs)
             with torch.no_grad():
                 mu = actor(o)
                 a = mu + cfg.action_std * torch.randn(mu.shape, generator=gen)
                 logp = torch.distributions.Normal(mu, cfg.action_std).log_prob(a).sum(-1)
                 v = critic(o)
+            t1 = time.perf_counter()
+            tm["policy_forward"] += t1 - t0
             nobs, rew, term, trunc, info = env.step(a.numpy())
+            tm["obs_reward"] += time.perf_counter() - t1
             buf_next[t] = nobs
             n_diverged += int(info["diverged"].sum())
             buf_boot[t] = 0.0
@@ -338,9 +352,11 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             flat_s, flat_n = buf_obs.reshape(T * N, -1), buf_next.reshape(T * N, -1)
             buf_rew[:] = amp.reward(flat_s, flat_n).reshape(T, N) * (~buf_term)
             amp_stats = amp.update(flat_s[~buf_term.reshape(-1)], flat_n[~buf_term.reshape(-1)])
+        t0 = time.perf_counter()
         with torch.no_grad():
             next_v = critic(torch.as_tensor(obs)).numpy()
         adv, ret = gae(buf_rew + buf_boot, buf_val, next_v, buf_done, cfg.gamma, cfg.lam)
+        tm["gae"] += time.perf_counter() - t0
         # ---- update -------------------------------------------------------------------------------
         b_obs = torch.as_tensor(buf_obs.reshape(T * N, obs_dim))
         b_act = torch.as_tensor(buf_act.reshape(T * N, -1))
@@ -356,6 +372,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         for _ in range(cfg.epochs):
             rng.shuffle(idx)
             for s in range(0, T * N, cfg.minibatch):
+                t0 = time.perf_counter()
                 mb = torch.as_tensor(idx[s : s + cfg.minibatch])
                 dist = actor.dist(b_obs[mb])
                 new_logp = dist.log_prob(b_act[mb]).sum(-1)
@@ -370,11 +387,14 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                 opt_pi.step()
                 if cfg.cnp_decoupled and theta_cnp is not None:
                     cnp_step(actor, theta_cnp, cfg.cnp_lambda, opt_pi)
+                t1 = time.perf_counter()
+                tm["actor_update"] += t1 - t0
                 loss_v = ((critic(b_obs[mb]) - b_ret[mb]) ** 2).mean()
                 opt_v.zero_grad()
                 loss_v.backward()
                 nn.utils.clip_grad_norm_(critic.parameters(), cfg.max_grad_norm)
                 opt_v.step()
+                tm["critic_update"] += time.perf_counter() - t1
                 with torch.no_grad():
                     lr_ = new_logp - b_logp[mb]
                     kl = float(((torch.exp(lr_) - 1) - lr_).mean())
@@ -390,6 +410,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                 stats["loss_v"].append(float(loss_v.detach()))
                 stats["loss_cnp"].append(float(loss_cnp.detach()))
         # ---- log and checkpoint ---------------------------------------------------------------------
+        t_log = time.perf_counter()
         st.iteration += 1
         st.samples += T * N
         wall_before, st.wall_s = st.wall_s, time.perf_counter() - t_start
@@ -423,8 +444,15 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         if cfg.snapshot_every_s > 0 and st.wall_s // cfg.snapshot_every_s > wall_before // cfg.snapshot_every_s:
             (out / "snapshots").mkdir(exist_ok=True)
             _save_policy(out / "snapshots" / f"{name}_{int(st.wall_s):05d}s.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
+        tm["log_checkpoint"] += time.perf_counter() - t_log
     if bar is not None:
         bar.close()
+    if timing is not None:
+        tm["physics"], tm["sensing"] = env.seconds_physics, env.seconds_sensing
+        tm["obs_reward"] -= env.seconds_physics + env.seconds_sensing  # env.step's own Python and numpy
+        total = time.perf_counter() - t_loop
+        tm["other"] = total - sum(v for k, v in tm.items() if k != "other")
+        timing.update({k: round(v, 3) for k, v in tm.items()}, total=round(total, 3), samples=st.samples - samples0)
     env.close()
     return out / f"{name}.policy"
 

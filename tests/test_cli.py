@@ -57,3 +57,15 @@ def test_train_flags_choose_how_the_cnp_term_is_applied():
     a = p.parse_args(["train", "--out", "x", "--fall-height", "0.25", "--max-root-drift", "0.75", "--max-pose-error", "0.4",
                       "--max-trunk-drop", "0.4"])
     assert a.fall_height == 0.25 and a.max_root_drift == 0.75 and a.max_pose_error == 0.4 and a.max_trunk_drop == 0.4
+
+
+def test_bench_train_breakdown_sums_to_the_total(capsys):
+    import json
+
+    assert cli.main(["bench", "train", "--profile", "quick", "--iterations", "2", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert r["samples"] == 2 * 128 * 32 and r["samples_per_s"] > 0 and 0 < r["ratio"] < 1.5
+    assert set(r["breakdown_s"]) == {"physics", "sensing", "obs_reward", "policy_forward", "gae", "actor_update",
+                                     "critic_update", "log_checkpoint", "other"}  # fmt: skip
+    assert abs(sum(r["breakdown_s"].values()) - r["wall_s"]) <= 0.05 * r["wall_s"]
+    assert r["breakdown_s"]["physics"] > 0 and all(v >= -1e-3 for v in r["breakdown_s"].values())
