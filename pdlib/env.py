@@ -635,32 +635,11 @@ class ImitationEnv:
 ####################################################################################################
 
 
-class ImitationVecEnv:
-    """The same environment behind the Gymnasium vector-env interface, for other RL libraries.
+def __getattr__(name: str):
+    """``ImitationVecEnv`` lives in :mod:`pdlib.gym_env` (it needs gymnasium); imported on use, so
+    that ``from pdlib.env import ImitationVecEnv`` keeps working without a circular import."""
+    if name == "ImitationVecEnv":
+        from pdlib.gym_env import ImitationVecEnv
 
-    ``reset(seed) -> (obs, info)``, ``step(act) -> (obs, rew, terminated, truncated, info)`` with
-    auto-reset; ``single_observation_space`` / ``single_action_space`` are ``gymnasium.spaces.Box``
-    when gymnasium is installed (``pip install gymnasium``), otherwise plain shapes.
-    """
-
-    def __init__(self, cfg: EnvConfig | None = None, **kw):
-        cfg = cfg or EnvConfig(**kw)
-        self.env = ImitationEnv(cfg)
-        self.num_envs = cfg.num_envs
-        try:
-            from gymnasium import spaces
-
-            self.single_observation_space = spaces.Box(-np.inf, np.inf, (cfg.obs_dim,), np.float32)
-            self.single_action_space = spaces.Box(-np.pi, np.pi, (ACT_DIM,), np.float32)
-        except ImportError:
-            self.single_observation_space = (cfg.obs_dim,)
-            self.single_action_space = (ACT_DIM,)
-
-    def reset(self, seed: int | None = None, options=None):
-        return self.env.reset(seed), {}
-
-    def step(self, act):
-        return self.env.step(act)
-
-    def close(self):
-        self.env.close()
+        return ImitationVecEnv
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

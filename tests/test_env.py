@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from pdlib import character as C
-from pdlib.env import OBS_DIM, EnvConfig, ImitationEnv, ImitationVecEnv, observe, quat_to_mat
+from pdlib.env import OBS_DIM, EnvConfig, ImitationEnv, observe, quat_to_mat
 
 
 @pytest.fixture(scope="module")
@@ -123,15 +123,6 @@ def test_bad_inputs(walk_env):
         ImitationEnv(EnvConfig(reward="gail"))
     with pytest.raises(ValueError, match="one model layout"):
         ImitationEnv(EnvConfig(num_envs=2, terrain=["flat", "0.5,0.5"], nthread=1))
-
-
-def test_vector_env_api():
-    venv = ImitationVecEnv(motion="tpose", num_envs=2, nthread=1)
-    obs, info = venv.reset(seed=0)
-    assert obs.shape == (2, 225)
-    obs, rew, term, trunc, info = venv.step(np.zeros((2, 28)))
-    assert rew.shape == (2,) and term.dtype == bool
-    assert C.NUM_DOF == 28
 
 
 def test_winding_reference_starts_near_the_mean_pose_and_rewards_wrap():
