@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -97,3 +98,62 @@ def train(iterations: int = 40, seed: int = 0, threads: int | None = None) -> di
         threads=limit["threads"], breakdown_s=phases, breakdown_share={k: round(v / timing["total"], 3) for k, v in phases.items()},
         breakdown_sum_s=round(sum(phases.values()), 3),
     )  # fmt: skip
+
+
+def _train_worker(args) -> dict:
+    iterations, seed, threads = args
+    return train(iterations=iterations, seed=seed, threads=threads)
+
+
+def workers(iterations: int = 20, seed: int = 0) -> dict:
+    """Training throughput of one process on every core against one process per core (what
+    ``pdlib set build --workers N`` does): total samples/s of each, measured one after the other."""
+    import multiprocessing as mp
+
+    cores = os.cpu_count() or 1
+    one = train(iterations=iterations, seed=seed, threads=cores)
+    t0 = time.perf_counter()
+    with mp.get_context("spawn").Pool(cores) as pool:
+        runs = pool.map(_train_worker, [(iterations, seed + k, 1) for k in range(cores)])
+    wall = time.perf_counter() - t0
+    many = sum(r["samples"] for r in runs) / max(r["wall_s"] for r in runs)
+    return dict(cores=cores, iterations=iterations, one_worker_samples_per_s=one["samples_per_s"],
+                workers=cores, many_workers_samples_per_s=round(many, 1), ratio=round(many / one["samples_per_s"], 3),
+                wall_s_incl_start=round(wall, 1), physics_limit_samples_per_s=one["physics_limit_samples_per_s"])  # fmt: skip
+
+
+def ray_overhead(seed: int = 0) -> dict:
+    """Seconds Ray adds to one set job: the same tiny job (T-pose, 2 PPO iterations of 8
+    characters, 4 evaluation rollouts) by :func:`pdlib.sets.run_job` in this process and as a
+    Ray task of a local Ray (``ray.init`` timed apart)."""
+    import tempfile
+
+    import ray
+
+    from pdlib import sets
+
+    job = sets.Job(name="bench", split="train", motion="tpose", body="A", terrain="flat", seed=seed, cnp="none",
+                   cnp_lambda=0.0, samples=2 * 8 * 32, max_minutes=None, train=(("num_envs", 8),))  # fmt: skip
+    info = dict(name="bench", spec_sha256="", cnp_sha256={}, flag_fall_rate=0.2)
+    ev = dict(rollouts=4, seconds=0.5, seed=0)
+    with tempfile.TemporaryDirectory() as d:
+        sets.run_job(job, info, Path(d) / "warm", 1, ev)  # imports and caches warm
+        t0 = time.perf_counter()
+        local = sets.run_job(job, info, Path(d) / "local", 1, ev)
+        t_local = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        ray.init(num_cpus=os.cpu_count() or 1, include_dashboard=False, log_to_driver=False)
+        t_init = time.perf_counter() - t0
+        try:
+            task = ray.remote(num_cpus=1)(sets.run_job)
+            times = []
+            for k in range(3):
+                t0 = time.perf_counter()
+                res = ray.get(task.remote(job, info, Path(d) / f"ray{k}", 1, ev))
+                times.append(time.perf_counter() - t0)
+        finally:
+            ray.shutdown()
+    same = "error" not in res and "error" not in local and res["entry"]["samples"] == local["entry"]["samples"]
+    return dict(local_job_s=round(t_local, 2), ray_init_s=round(t_init, 2), ray_job_s=[round(t, 2) for t in times],
+                ray_overhead_first_job_s=round(times[0] - t_local, 2),
+                ray_overhead_per_job_s=round(float(np.median(times[1:])) - t_local, 2), same_result=bool(same))  # fmt: skip

@@ -236,21 +236,48 @@ def _cmd_dm_sample(args: argparse.Namespace) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    out = Path(args.out or f"runs/dm_{get_profile(args.profile)}")
-    pd, _ = dm.PolicyDiffusion.load(out / "checkpoint.pt")
-    ref = pd.val_set if (args.at == "val" and pd.val_set is not None) else pd.train_set
-    idx = np.arange(args.n) % len(ref)  # cycle through the reference conditions
+    if args.morph is not None or args.terrain is not None or args.method is not None:
+        return _dm_sample_policy(args)
+    if args.model is not None and args.out is not None:
+        raise ValueError("without --morph the samples go to samples.npz beside the checkpoint: give MODEL or --out "
+                         "(the run folder), not both; with --morph, --out names the policy file")  # fmt: skip
+    out = Path(args.model or args.out or f"runs/dm_{get_profile(args.profile)}")
+    ckpt = out if out.suffix == ".pt" else out / "checkpoint.pt"
+    pd, _ = dm.PolicyDiffusion.load(ckpt)
+    at = args.at or "val"
+    ref = pd.val_set if (at == "val" and pd.val_set is not None) else pd.train_set
+    n = args.n if args.n is not None else 64
+    idx = np.arange(n) % len(ref)  # cycle through the reference conditions
     ref = ref.subset(idx)
     theta = pd.sample(pd.cond_of(ref), ddim_steps=args.ddim_steps, eta=args.eta, seed=args.seed)
     err = dm.relative_l2(theta, ref.theta)
     mem = memorisation.memorisation_report(theta, pd.train_set.theta)
-    path = out / "samples.npz"
+    path = ckpt.parent / "samples.npz"
     np.savez(path, theta=theta, cond=ref.cond, cond_names=np.array(ref.cond_names), labels=np.array(ref.labels),
              synthetic=np.array(pd.train_set.synthetic))  # fmt: skip
     mem.pop("nearest_index")
-    print(json.dumps({"samples": str(path), "n": int(len(theta)), "at": args.at, "ddim_steps": args.ddim_steps,
+    print(json.dumps({"samples": str(path), "n": int(len(theta)), "at": at, "ddim_steps": args.ddim_steps,
                       "rel_l2_median": float(np.median(err)), "memorisation": mem,
                       "synthetic": pd.train_set.synthetic}))  # fmt: skip
+    return 0
+
+
+def _dm_sample_policy(args: argparse.Namespace) -> int:
+    """``pdlib dm sample MODEL --morph BODY [--terrain S,D] --out FILE.policy``: one runnable policy file."""
+    from pdlib import generate
+
+    if args.morph is None:
+        raise ValueError("--terrain and --method make a policy file for a body: give --morph too (e.g. --morph A+3D)")
+    if args.model is None:
+        raise ValueError("--morph needs MODEL: a checkpoint or a `pdlib dm train --out` folder before the options")
+    if args.out is None or not args.out.endswith(".policy"):
+        raise ValueError(f"--morph writes one policy file: give --out FILE.policy (got {args.out!r})")
+    if args.n is not None or args.at is not None:
+        raise ValueError("--n and --at are for sampling at the validation conditions (without --morph)")
+    pol = generate.sample_policy(args.model, args.morph, args.terrain, seed=args.seed, ddim_steps=args.ddim_steps,
+                                 eta=args.eta, method=args.method or "diffusion")  # fmt: skip
+    path = generate.write(args.out, pol)
+    print(json.dumps(dict(policy=str(path), **generate.describe(pol))))
     return 0
 
 
@@ -258,9 +285,9 @@ def _add_dm(sub) -> None:
     p = sub.add_parser("dm", help="policy-space diffusion model: train / sample")
     dsub = p.add_subparsers(dest="dm_command", required=True)
 
-    def common(q):
+    def common(q, out_help="run folder with checkpoint.pt (default runs/dm_<profile>)"):
         q.add_argument("--profile", choices=PROFILES, default=None, help="budget (default $PDLIB_PROFILE or full)")
-        q.add_argument("--out", default=None, help="run folder with checkpoint.pt (default runs/dm_<profile>)")
+        q.add_argument("--out", default=None, help=out_help)
         q.add_argument("--seed", type=nonneg_int, default=0)
         q.add_argument("--threads", type=pos_int, default=None, help="torch CPU threads (default: torch's)")
 
@@ -283,12 +310,22 @@ def _add_dm(sub) -> None:
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_dm_train)
 
-    s = dsub.add_parser("sample", help="sample policies by DDIM at the validation (or training) conditions")
-    common(s)
-    s.add_argument("--n", type=pos_int, default=64, help="policies to sample")
+    s = dsub.add_parser("sample", help="sample policies by DDIM at the validation (or training) conditions into "
+                                       "samples.npz, or with --morph one runnable policy file for a body")
+    s.add_argument("model", nargs="?", default=None,
+                   help="checkpoint file or run folder (default: --out, or runs/dm_<profile>)")
+    common(s, out_help="without --morph: the run folder with checkpoint.pt (default runs/dm_<profile>); "
+                       "with --morph: the policy file to write (FILE.policy)")
+    s.add_argument("--n", type=pos_int, default=None, help="policies to sample (default 64; not with --morph)")
     s.add_argument("--ddim-steps", type=pos_int, default=50)
     s.add_argument("--eta", type=unit_float, default=0.0, help="DDIM eta: 0 deterministic, 1 DDPM-like")
-    s.add_argument("--at", choices=("val", "train"), default="val", help="whose conditions to sample at")
+    s.add_argument("--at", choices=("val", "train"), default=None, help="whose conditions to sample at (default val)")
+    s.add_argument("--morph", type=body_arg, default=None,
+                   help="write one policy file (--out FILE.policy) for this body: A-J, 'A+3D', 'height=1.75,thigh=0.28'")
+    s.add_argument("--terrain", type=terrain_arg, default=None, help="with --morph: 'SCALE,DEPTH[,SEED]' (default flat)")
+    s.add_argument("--method", choices=("diffusion", "nearest", "linear"), default=None,
+                   help="with --morph: the model (default), or a baseline on its training policies: the nearest "
+                        "training body's policy, or a linear regression of theta on the condition")
     s.set_defaults(func=_cmd_dm_sample)
 
 
@@ -600,6 +637,36 @@ def _add_policy(sub) -> None:
 
 
 ####################################################################################################
+# export: policies as ONNX models (pdlib.export)
+####################################################################################################
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from pdlib import export, policy
+
+    path = policy.resolve(args.file)
+    out = export.export_file(path, args.onnx)
+    res = {"onnx": str(out), "policy": str(path), "input": export.INPUT, "output": export.OUTPUT}
+    if args.check:
+        diff = export.max_difference(policy.load(path), out)
+        res["max_abs_difference"] = diff
+        if not diff <= args.check:
+            raise ValueError(f"{out}: onnxruntime's actions differ from torch's by {diff:.3g} > {args.check:g}")
+    print(json.dumps(res))
+    return 0
+
+
+def _add_export(sub) -> None:
+    p = sub.add_parser("export", help="a policy file (trained or generated) as an ONNX model: obs in, mean action out")
+    p.add_argument("file", help="policy file, or a shipped name such as base/walk")
+    p.add_argument("--onnx", required=True, metavar="OUT.onnx", help="the ONNX model to write")
+    p.add_argument("--check", type=pos_float, nargs="?", const=1e-5, default=None, metavar="TOL",
+                   help="run it with onnxruntime on random observations; fail if an action differs from torch's "
+                        "by more than TOL (default 1e-5)")
+    p.set_defaults(func=_cmd_export)
+
+
+####################################################################################################
 # set: build Policy-sets from a spec (pdlib.sets)
 ####################################################################################################
 
@@ -674,11 +741,28 @@ def _bench_train(args: argparse.Namespace) -> dict:
 BENCH_TARGETS["train"] = _bench_train
 
 
+def _bench_workers(args: argparse.Namespace) -> dict:
+    from pdlib import bench
+
+    return bench.workers(iterations=args.iterations or 20, seed=args.seed)
+
+
+def _bench_ray(args: argparse.Namespace) -> dict:
+    from pdlib import bench
+
+    return bench.ray_overhead(seed=args.seed)
+
+
+BENCH_TARGETS["workers"] = _bench_workers  # one training process on every core vs one per core
+BENCH_TARGETS["ray"] = _bench_ray  # seconds Ray adds to one set job
+
+
 ####################################################################################################
 # entry point
 ####################################################################################################
 
-COMMANDS = [_add_info, _add_reproduce, _add_train, _add_eval, _add_curve, _add_policy, _add_set, _add_bench, _add_dm]
+COMMANDS = [_add_info, _add_reproduce, _add_train, _add_eval, _add_curve, _add_policy, _add_export, _add_set, _add_bench,
+            _add_dm]
 
 
 def build_parser() -> argparse.ArgumentParser:

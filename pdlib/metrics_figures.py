@@ -1,6 +1,6 @@
 """Figures of the motion-quality metrics: paper Fig. 6 (DTW) and Fig. 7 (FMD), drawn from real clips.
 
-Each ``figXX_*(profile) -> list[Path]`` has the signature of :data:`pdlib.reproduce.FIGURES`
+Each ``figXX_*(profile) -> list[Path]`` is registered in :data:`pdlib.reproduce.FIGURES` (the one figure registry)
 entries; the plotting functions they call take arrays and return matplotlib figures.
 The "simulated" motions here are kinematic stand-ins (a clip replayed slower, lifted, or
 frozen), not rollouts: they show what the metrics measure; the policy comparisons of
@@ -168,6 +168,3 @@ def fig07_fmd(profile: str) -> list[Path]:
     path = plots.save_figure(fig, "fig07_fmd")
     plt.close(fig)
     return [path]
-
-
-FIGURES = {"fig06": fig06_dtw, "fig07": fig07_fmd}  # for pdlib.reproduce.FIGURES

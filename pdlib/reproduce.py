@@ -8,6 +8,7 @@ committed in ``figures/``. Set ``PDLIB_FIGURES`` to write elsewhere.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -244,40 +245,168 @@ def fig04_compact_vs_big(profile: str) -> list[Path]:
 
 
 ####################################################################################################
-# Registry
+# Fig. 2: the pipeline, drawn from the real model's shapes
 ####################################################################################################
 
-def _metric_figures() -> dict:
+
+def fig02_pipeline(profile: str) -> list[Path]:
+    """Paper Fig. 2: the DiT's input tokens, blocks and per-layer decoders, drawn from the real
+    ``small`` model (the compact policy's layout, 10 body scalars); the same in both profiles."""
+    import matplotlib.pyplot as plt
+
+    from pdlib import dm_figures, plots
+    from pdlib.dit import build_dit
+
+    fig = dm_figures.draw_pipeline(build_dit("small", cond_dim=10))
+    path = plots.save_figure(fig, "fig02_pipeline")
+    plt.close(fig)
+    return [path]
+
+
+####################################################################################################
+# Registry and gallery
+####################################################################################################
+
+
+def _metrics(name: str) -> dict:
+    from pdlib import policy as P
+
+    pol = P.load(P.resolve(name))
+    ev = pol.meta.get("metrics", {}).get("eval_256x10s_seed0", {})
+    return dict(ev, wall_min=pol.meta.get("wall_s", 0) / 60, samples_m=pol.meta.get("samples", 0) / 1e6)
+
+
+def _pct(x) -> str:
+    return "n/a" if x is None else f"{100 * x:.1f} %"
+
+
+def _measured_fig04() -> str:
+    a, b = _metrics("base/walk_scratch"), _metrics("base/walk_big")
+    return (f"compact (walk_scratch): {_pct(a.get('fall_rate'))} falls, {a.get('tracking_error', float('nan')):.3f} m "
+            f"after {a['wall_min']:.0f} min; big (walk_big): {_pct(b.get('fall_rate'))} falls, "
+            f"{b.get('tracking_error', float('nan')):.3f} m after {b['wall_min']:.0f} min (256 rollouts, stored in the files)")
+
+
+def _measured_walk() -> str:
+    w, d = _metrics("base/walk"), _metrics("base/walk_D")
+    return (f"base/walk: {_pct(w.get('fall_rate'))} falls, {w.get('tracking_error', float('nan')):.3f} m, "
+            f"{w['samples_m']:.1f}M samples in {w['wall_min']:.0f} min; base/walk_D: {_pct(d.get('fall_rate'))} falls "
+            "(trained from the previous base/walk, under the previous observations)")
+
+
+def _measured_hard() -> str:
+    a, c = _metrics("base/dance_a"), _metrics("base/cartwheel")
+    return (f"dance_a: {_pct(a.get('fall_rate'))} falls, {a.get('tracking_error', float('nan')):.2f} m (best attempt); "
+            f"cartwheel: {_pct(c.get('fall_rate'))} falls, {c.get('tracking_error', float('nan')):.2f} m "
+            "(both under the previous observations)")
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One entry of the figure registry: what makes it and what the gallery says about it."""
+
+    make: Callable[[str], list[Path]]
+    """``(profile) -> written paths``"""
+    paper: str
+    """the paper figure it recreates (``"Fig. 9"``), or ``""`` for our own"""
+    claim: str
+    """the paper's claim (or the figure's purpose) in one line"""
+    differs: str = ""
+    """what differs from the paper, and why"""
+    measured: Callable[[], str] | None = None
+    """a line of numbers read from the shipped files when the gallery is written"""
+
+
+FIGURES: dict[str, Figure] = {
+    "fig02": Figure(fig02_pipeline, "Fig. 2", "the DiT reads condition, timestep and layer tokens; per-token "
+                    "decoders return the denoised weights", "drawn from the real small model, not the paper's 1.5B one"),
+    "fig09": Figure(fig09_morphologies, "Fig. 9", "the default character and caricatures of it",
+                    "the paper does not publish its nine bodies: B-J are ours"),
+    "clip_videos": Figure(clip_videos, "", "the clips retargeted to other bodies, replayed kinematically"),
+    "fig06": Figure(lambda p: _metric_figures().fig06_dtw(p), "Fig. 6", "DTW on cube point clouds",
+                    "DeepMimic clips instead of LaFan1"),
+    "fig07": Figure(lambda p: _metric_figures().fig07_fmd(p), "Fig. 7", "FMD between motion windows",
+                    "our encoder is trained from scratch (no ImageNet weights here): FMD values are on its scale"),
+    "policy_videos": Figure(policy_videos, "Fig. 10 (naive baseline)", "a policy run unchanged on another body falls; "
+                            "a fine-tuned one does not", measured=_measured_walk),
+    "training_curves": Figure(training_curves, "", "quality of the walk runs against training wall time"),
+    "hard_motion_curves": Figure(hard_motion_curves, "", "dance_a and cartwheel against training wall time",
+                                 measured=_measured_hard),
+    "hard_motion_videos": Figure(hard_motion_videos, "", "the shipped dance_a and cartwheel beside their clips",
+                                 measured=_measured_hard),
+    "fig04": Figure(fig04_compact_vs_big, "Fig. 4", "a compact policy (95 % fewer numbers) imitates as well as AMP's",
+                    "tracking reward instead of AMP, 25 min on 2 cores", measured=_measured_fig04),
+}  # fmt: skip
+"""Every figure any notebook or ``pdlib reproduce`` makes: notebooks call these entries too."""
+
+
+def _metric_figures():
     from pdlib import metrics_figures
 
-    return metrics_figures.FIGURES
+    return metrics_figures
 
 
-FIGURES: dict[str, Callable[[str], list[Path]]] = {
-    "fig09": fig09_morphologies,
-    "clip_videos": clip_videos,
-    "fig06": lambda profile: _metric_figures()["fig06"](profile),
-    "fig07": lambda profile: _metric_figures()["fig07"](profile),
-    "policy_videos": policy_videos,
-    "training_curves": training_curves,
-    "hard_motion_curves": hard_motion_curves,
-    "hard_motion_videos": hard_motion_videos,
-    "fig04": fig04_compact_vs_big,
-}
+def make(name: str, profile: str | None = None) -> list[Path]:
+    """Make one registered figure (what notebooks call); returns the paths written."""
+    if name not in FIGURES:
+        raise ValueError(f"unknown figure {name!r}: choose from {list(FIGURES)}")
+    return FIGURES[name].make(get_profile(profile))
+
+
+def write_gallery(made: dict[str, list[Path]] | None = None) -> Path:
+    """``figures/README.md``: per registered figure, its picture (or video link), the paper's
+    claim, what we measured (read from the shipped files now) and what differs."""
+    out = figures_dir()
+    lines = ["# Figure gallery", "",
+             "Made by `pdlib reproduce` (this file too). Per figure: the picture, the paper's claim, what we",
+             "measured (read from the shipped policy files when this page was written) and what differs.", ""]  # fmt: skip
+    for name, f in FIGURES.items():
+        files = sorted(p.name for p in (made or {}).get(name, [])) or sorted(
+            q.name for q in out.glob("*") if q.suffix in (".png", ".mp4") and _belongs(name, q.name))  # fmt: skip
+        title = f"{f.paper}: " if f.paper else ""
+        lines += [f"## {title}{f.claim}", "", f"`pdlib reproduce --only {name}`", ""]
+        for fn in files:
+            lines.append(f"![{fn}]({fn})" if fn.endswith(".png") else f"[{fn}]({fn}) (video)")
+        if files:
+            lines.append("")
+        if f.measured is not None:
+            try:
+                lines += [f"**Measured:** {f.measured()}", ""]
+            except (FileNotFoundError, KeyError, ValueError) as e:
+                lines += [f"**Measured:** not available ({e})", ""]
+        if f.differs:
+            lines += [f"**Differs from the paper:** {f.differs}", ""]
+    path = out / "README.md"
+    path.write_text("\n".join(lines).rstrip() + "\n")
+    return path
+
+
+_PREFIX = {"fig02": "fig02_", "fig09": "fig09_", "clip_videos": "clip_", "fig06": "fig06_", "fig07": "fig07_",
+           "policy_videos": "walk_policies_", "training_curves": "walk_quality", "hard_motion_curves": "dance_cartwheel",
+           "hard_motion_videos": "policy_", "fig04": "fig04_"}  # fmt: skip
+
+
+def _belongs(name: str, filename: str) -> bool:
+    return filename.startswith(_PREFIX.get(name, name))
 
 
 def run(profile: str | None = None, only: list[str] | None = None) -> list[Path]:
-    """Make the figures ``only`` (default: all) in ``profile``; print each path and its time."""
+    """Make the figures ``only`` (default: all) in ``profile``; print each path and its time;
+    then rewrite the gallery ``figures/README.md``."""
     profile = get_profile(profile)
     names = list(FIGURES) if not only else only
     unknown = [n for n in names if n not in FIGURES]
     if unknown:
         raise ValueError(f"unknown figure(s) {unknown}: choose from {list(FIGURES)}")
-    made = []
+    made, by_name = [], {}
+    t_all = time.perf_counter()
     for n in names:
         t0 = time.perf_counter()
-        paths = FIGURES[n](profile)
+        paths = FIGURES[n].make(profile)
         for p in paths:
             print(f"[{profile}] {n}: wrote {p} ({time.perf_counter() - t0:.1f} s)", flush=True)
         made += paths
+        by_name[n] = paths
+    g = write_gallery(by_name if not only else None)
+    print(f"[{profile}] gallery: wrote {g}; {len(made)} files in {time.perf_counter() - t_all:.1f} s", flush=True)
     return made

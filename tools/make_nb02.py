@@ -23,8 +23,10 @@ Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et 
 
 **Time on a laptop CPU:** `quick` about 2 minutes (a 2-iteration training run, short videos);
 `full` about 6 minutes (a 200k-sample run and longer videos). The policies shown at the end were
-trained beforehand with the commands in their metadata; retraining them takes 12 minutes
-(T-pose) to 30 minutes (walk) on 2 cores.
+trained beforehand; how each was made is in the README's training notes, and policies trained
+since session 8 carry their recipe (`pdlib policy recipe FILE` prints it, `pdlib train --recipe
+FILE` reruns it; `base/walk.recipe.toml` is the walk's). Retraining them takes 12 minutes (T-pose)
+to 25 minutes (walk) on 2 cores.
 
 *Data note:* the paper trains on LaFan1 clips; pdlib uses the 15 DeepMimic clips shipped with
 `pybullet` (LaFan1 cannot be downloaded here).
@@ -105,8 +107,9 @@ print(f"{path}: {len(log)} iterations, {log[-1]['samples']:.0f} samples in {log[
 md(r"""
 ## 4. The committed runs
 
-The policies in `pdlib/data/policies/base/` were trained with `pdlib train` (the command is in
-each file's metadata) and evaluated with `pdlib eval --rollouts 256`. Their logs are shipped too.
+The policies in `pdlib/data/policies/base/` were trained with `pdlib train` and evaluated with
+`pdlib eval --rollouts 256` (the numbers are in each file's metadata, `metrics`). Their logs are
+shipped too.
 """)
 code(r"""
 base = data_dir() / "policies" / "base"
@@ -128,17 +131,26 @@ for f in sorted(base.glob("*.policy")):
 md(r"""
 ## 5. Watch them
 
-Left: the simulated character driven by the policy; right: the reference clip replayed
-kinematically. (Without OpenGL, pdlib draws stick figures instead and says so.)
+Choose a shipped policy and a start seed: left, the simulated character driven by the policy;
+right, the reference clip replayed kinematically from the same start frame. The numbers under
+the video are the policy's 256-rollout evaluation. (Without OpenGL, pdlib draws stick figures
+instead and says so.)
 """)
 code(r"""
+from ipywidgets import Dropdown, IntSlider
+from pdlib.widgets import interact_view
+
 seconds = 1.0 if PROFILE == "quick" else 4.0
-for f in sorted(base.glob("*.policy")):
-    pol = P.load(f)
-    frames = render.policy_video(pol, seconds=seconds)
-    render.show_video(frames, fps=30, title=f.stem)
-    if PROFILE == "full":
-        print("wrote", render.write_video(pdlib.config.figures_dir() / f"policy_{f.stem}.mp4", frames))
+names = [f.stem for f in sorted(base.glob("*.policy"))]
+
+def watch(policy="walk", seed=0):
+    pol = P.load(base / f"{policy}.policy")
+    render.show_video(render.policy_video(pol, seconds=seconds, seed=seed), fps=30, title=policy)
+    ev = pol.meta.get("metrics", {}).get("eval_256x10s_seed0")
+    if ev:
+        print(f"{policy}: {100 * ev['fall_rate']:.1f} % falls, tracking error {ev['tracking_error']:.3f} m (256 rollouts)")
+
+interact_view(watch, policy=Dropdown(options=names, value="walk"), seed=IntSlider(min=0, max=9, value=0))
 """)
 md(r"""
 ## 6. Paper Fig. 4: compact versus big on the same clip
