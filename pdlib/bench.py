@@ -157,3 +157,24 @@ def ray_overhead(seed: int = 0) -> dict:
     return dict(local_job_s=round(t_local, 2), ray_init_s=round(t_init, 2), ray_job_s=[round(t, 2) for t in times],
                 ray_overhead_first_job_s=round(times[0] - t_local, 2),
                 ray_overhead_per_job_s=round(float(np.median(times[1:])) - t_local, 2), same_result=bool(same))  # fmt: skip
+
+
+def sb3(steps: int = 4096, motion: str = "walk", seed: int = 0) -> dict:
+    """Stable-Baselines3's PPO (its defaults but ``n_steps=256, batch_size=64, n_epochs=1``) on
+    ``pdlib/Imitation-v0`` for ``steps`` environment steps: steps/s of a third-party library on the
+    kit's Gymnasium environment (one character, one thread)."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import PPO
+
+    import pdlib.gym_env  # noqa: F401  (registers pdlib/Imitation-v0)
+
+    torch.set_num_threads(1)
+    env = gym.make("pdlib/Imitation-v0", motion=motion, morph="A", terrain="flat", nthread=1)
+    model = PPO("MlpPolicy", env, n_steps=256, batch_size=64, n_epochs=1, seed=seed, verbose=0, device="cpu")
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=steps)
+    wall = time.perf_counter() - t0
+    env.close()
+    return dict(library="stable-baselines3 PPO", env="pdlib/Imitation-v0", motion=motion, steps=steps,
+                wall_s=round(wall, 2), steps_per_s=round(steps / wall, 1))  # fmt: skip

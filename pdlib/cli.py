@@ -755,6 +755,7 @@ def _bench_ray(args: argparse.Namespace) -> dict:
 
 BENCH_TARGETS["workers"] = _bench_workers  # one training process on every core vs one per core
 BENCH_TARGETS["ray"] = _bench_ray  # seconds Ray adds to one set job
+BENCH_TARGETS["sb3"] = lambda args: __import__("pdlib.bench", fromlist=["sb3"]).sb3(seed=args.seed)  # SB3 on Imitation-v0
 
 
 ####################################################################################################
@@ -777,7 +778,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:  # argparse: a bad command line (one line already on stderr), --help, --version
+        return int(e.code or 0)
     if getattr(args, "recipe", None):
         try:  # the recipe's options first, the ones typed here after them (argparse: the last one wins)
             extra = recipe_argv(read_recipe(args.recipe))
@@ -785,7 +789,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"pdlib train: error: {_one_line(e)}", file=sys.stderr)
             return 2
         i = argv.index("train") + 1
-        args = build_parser().parse_args(argv[:i] + extra + argv[i:])
+        try:
+            args = build_parser().parse_args(argv[:i] + extra + argv[i:])
+        except SystemExit as e:
+            return int(e.code or 0)
     try:
         return args.func(args)
     except (ValueError, FileNotFoundError, ImportError, OSError) as e:

@@ -157,6 +157,18 @@ def recentre_output(actor: P.MLPActor, env: ImitationEnv, seed: int = 0) -> torc
     return shift
 
 
+def clipped_surrogate(new_logp: torch.Tensor, old_logp: torch.Tensor, adv: torch.Tensor, clip: float) -> torch.Tensor:
+    """PPO's clipped surrogate loss (Schulman et al. 2017, Eq. 7), to minimise::
+
+        ratio = exp(new_logp - old_logp)
+        L     = -mean(min(ratio * A, clip(ratio, 1 - clip, 1 + clip) * A))
+
+    ``new_logp``, ``old_logp``, ``adv``: (B,) log-probabilities of the taken actions under the
+    policy being updated and the one that collected them, and their (normalised) advantages."""
+    ratio = torch.exp(new_logp - old_logp)
+    return -torch.min(ratio * adv, ratio.clamp(1 - clip, 1 + clip) * adv).mean()
+
+
 def cnp_step(actor: P.MLPActor, theta_cnp: torch.Tensor, lam: float, opt: torch.optim.Optimizer) -> None:
     """The decoupled CNP step: theta <- theta - lr * 2 lambda (theta - theta_cnp), each tensor
     with its own parameter group's lr (the gradient of :func:`cnp_penalty`, outside Adam)."""
@@ -238,6 +250,9 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
     dict is filled with the seconds of each of :data:`PHASES` of the training loop (they sum to
     its wall time) and ``samples``.
     """
+    if cfg.batch % cfg.minibatch == 1:  # its advantage would be normalised by the std of one number: NaN
+        raise ValueError(f"num_envs * horizon = {cfg.batch} leaves a last minibatch of 1 sample (minibatch "
+                         f"{cfg.minibatch}), whose normalised advantage is NaN: change num_envs, horizon or minibatch")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     name = name or env_cfg.motion
@@ -376,10 +391,9 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                 mb = torch.as_tensor(idx[s : s + cfg.minibatch])
                 dist = actor.dist(b_obs[mb])
                 new_logp = dist.log_prob(b_act[mb]).sum(-1)
-                ratio = torch.exp(new_logp - b_logp[mb])
                 a_mb = b_adv[mb]
                 a_mb = (a_mb - a_mb.mean()) / (a_mb.std() + 1e-8)
-                loss_pi = -torch.min(ratio * a_mb, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * a_mb).mean()
+                loss_pi = clipped_surrogate(new_logp, b_logp[mb], a_mb, cfg.clip)
                 loss_cnp = cnp_penalty(actor, theta_cnp, cfg.cnp_lambda)  # Eq. (CNP)
                 opt_pi.zero_grad()
                 (loss_pi if cfg.cnp_decoupled else loss_pi + loss_cnp).backward()
@@ -397,6 +411,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                 tm["critic_update"] += time.perf_counter() - t1
                 with torch.no_grad():
                     lr_ = new_logp - b_logp[mb]
+                    ratio = torch.exp(lr_)
                     kl = float(((torch.exp(lr_) - 1) - lr_).mean())
                     stats["approx_kl"].append(kl)
                     stats["clipfrac"].append(float(((ratio - 1).abs() > cfg.clip).float().mean()))

@@ -59,8 +59,8 @@ def test_missing_inputs_are_clear_errors(tmp_path, capsys):
     assert cli.main(["dm", "train", "--profile", "quick", "--out", str(tmp_path / "r"), "--data",
                      str(tmp_path / "nope.npz"), "--no-progress"]) == 2  # fmt: skip
     assert "no policy-set file" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        cli.main(["dm", "train", "--size", "huge"])
+    assert cli.main(["dm", "train", "--size", "huge"]) == 2  # argparse's error: one line, exit status 2
+    assert "invalid choice: 'huge'" in capsys.readouterr().err
 
 
 def test_bench_sample_prints_one_json_line(monkeypatch, capsys):

@@ -25,10 +25,7 @@ BAD = [
 def test_bad_input_is_one_line_and_exit_2(line, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "bad.policy").write_bytes(b"garbage")
-    try:
-        rc = main(line.split())
-    except SystemExit as e:  # argparse
-        rc = e.code
+    rc = main(line.split())
     err = capsys.readouterr().err
     assert rc == 2
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err and "error" in err

@@ -123,10 +123,9 @@ def test_body_by_values_terrain_and_baselines(model_dir, tmp_path, capsys):
 def test_bad_bodies_are_one_line_errors(tmp_path, capsys, body, why):
     for argv in (["dm", "sample", str(tmp_path), "--morph", body, "--out", str(tmp_path / "x.policy")],
                  ["eval", "base/walk", "--morph", body]):  # fmt: skip
-        with pytest.raises(SystemExit) as e:
-            cli.main(argv)
+        rc = cli.main(argv)
         err = capsys.readouterr().err.strip()
-        assert e.value.code == 2 and why in err and len(err.splitlines()) == 1
+        assert rc == 2 and why in err and len(err.splitlines()) == 1
     assert not (tmp_path / "x.policy").exists()
 
 

@@ -171,7 +171,7 @@ def test_train_cli_rejects_a_step_size_that_is_not_positive(tmp_path, capsys):
     from pdlib import cli
 
     assert cli.main(["train", "--motion", "tpose", "--lr-actor", "0", "--out", str(tmp_path / "x")]) == 2
-    assert "--lr-actor must be > 0" in capsys.readouterr().err and not (tmp_path / "x").exists()
+    assert "--lr-actor: '0' is not a finite number > 0" in capsys.readouterr().err and not (tmp_path / "x").exists()
 
 
 def test_a_copied_run_folder_resumes_its_snapshot_schedule(tmp_path):
