@@ -27,43 +27,42 @@ import numpy as np
 
 def sim(num_envs: int = 128, control_steps: int = 60, repeats: int = 3, seed: int = 0, motion: str = "walk",
         threads: int | None = None) -> dict:
+    import mujoco
     import torch
-    from mujoco import rollout
+    from mujoco import rollout as mjr
 
+    from pdlib import rollout
     from pdlib.env import EnvConfig, ImitationEnv
-    from pdlib.policy import CompactActor
+    from pdlib.policy import CompactActor, Policy
 
     torch.set_num_threads(1)
-    env = ImitationEnv(EnvConfig(motion=motion, num_envs=num_envs, seed=seed,
-                                 **({} if threads is None else dict(nthread=threads))))  # fmt: skip
+    over = {} if threads is None else dict(nthread=threads)
+    env = ImitationEnv(EnvConfig(motion=motion, num_envs=num_envs, seed=seed, **over))  # its models, for raw physics
     actor = CompactActor(env.obs_dim)
     with torch.no_grad():
         actor.pi[-1].bias.copy_(torch.as_tensor(env.mean_pose(), dtype=torch.float32))
-    sub = env.cfg.substeps
-
-    pool = rollout.Rollout(nthread=env.cfg.nthread)
+    pol = Policy(actor.eval(), {"motion": motion})
+    sub, m0 = env.cfg.substeps, env.models[0]
+    pool = mjr.Rollout(nthread=env.cfg.nthread)
+    datas = [mujoco.MjData(m0) for _ in range(env.cfg.nthread)]
     raw, envt = [], []
     for r in range(repeats):
-        # the environment, actor in the loop; record every state and control it steps from
-        obs = env.reset(seed=seed + r)
-        states, ctrls = [], []
-        t = time.perf_counter()
-        for _ in range(control_steps):
-            act = actor.act(obs)
-            states.append(env._state.copy())
-            ctrls.append(act)
-            obs, *_ = env.step(act)
-        envt.append(num_envs * control_steps / (time.perf_counter() - t))
+        # the environment, actor in the loop (the one rollout loop), recording every state and
+        # control it steps from; every character stepped for the whole time, restarting after a fall
+        res = rollout.run(pol, n=num_envs, seconds=control_steps / 30.0, seed=seed + r, batch=num_envs,
+                          record=("state",), keep_going=True, **over)  # fmt: skip
+        envt.append(res["character_steps"] / res["loop_s"])
         # raw physics: the very same (state, control) pairs, plain mj_step in C on every core,
         # in the same batches of num_envs (one huge batch measured 2x slower: memory traffic)
         out_s = np.zeros((num_envs, sub, env.nstate))
-        out_d = np.zeros((num_envs, sub, env.models[0].nsensordata))
-        u = np.zeros((num_envs, sub, env.models[0].nu))
+        out_d = np.zeros((num_envs, sub, m0.nsensordata))
+        u = np.zeros((num_envs, sub, m0.nu))
         t = time.perf_counter()
-        for x0, a in zip(states, ctrls):
+        for x0, a in zip(res["states"], res["actions"]):
             u[:] = a[:, None, :]
-            pool.rollout(env.models, env._datas, x0, u, nstep=sub, state=out_s, sensordata=out_d, skip_checks=True)
-        raw.append(num_envs * control_steps * sub / (time.perf_counter() - t))
+            pool.rollout(env.models, datas, x0, u, nstep=sub, state=out_s, sensordata=out_d, skip_checks=True)
+        raw.append(num_envs * len(res["states"]) * sub / (time.perf_counter() - t))
+    env.close()
     raw_s, env_s = float(np.median(raw)), float(np.median(envt))
     return dict(
         motion=motion, num_envs=num_envs, substeps=sub, timestep_s=env.timestep, threads=env.cfg.nthread,

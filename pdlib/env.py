@@ -41,6 +41,7 @@ that far below the reference's height for it), and are truncated at ``episode_se
 from __future__ import annotations
 
 import copy
+import dataclasses
 import os
 import time
 from dataclasses import dataclass, field
@@ -118,6 +119,33 @@ class EnvConfig:
     @property
     def obs_dim(self) -> int:
         return OBS_DIM_PHASE if self.reward == "tracking" else OBS_DIM
+
+    # the round trip with policy metadata: what a policy file records of its environment -------
+    TRAINING_ONLY = ("pose_reward", "fall_height", "max_root_drift", "max_pose_error", "max_trunk_drop")
+
+    def to_meta(self) -> dict:
+        """What a policy file records of the environment it was trained in (its first body and
+        terrain when they are lists); :meth:`from_meta` reads it back."""
+        first = lambda x: x[0] if isinstance(x, (list, tuple)) else x  # noqa: E731
+        meta = dict(motion=self.motion, morphology=dataclasses.asdict(C.get_morphology(first(self.morph))),
+                    terrain=Terrain.parse(first(self.terrain)).to_dict(), reward=self.reward, substeps=self.substeps)  # fmt: skip
+        meta.update({k: getattr(self, k) for k in self.TRAINING_ONLY})
+        return meta
+
+    @classmethod
+    def from_meta(cls, meta: dict, training: bool = False, **overrides) -> "EnvConfig":
+        """The environment a policy was trained in, from its metadata, with ``overrides``
+        (``num_envs``, ``seed``, ``morph`` ...). ``training=False`` (evaluation) leaves out the
+        training-only terminations and keeps the standard fall rule, so that a fall means the same
+        for every policy; ``training=True`` restores them too."""
+        kw = dict(motion=meta.get("motion", "walk"),
+                  morph=C.Morphology(**meta["morphology"]) if "morphology" in meta else "A",
+                  terrain=Terrain(**meta["terrain"]) if meta.get("terrain") else "flat",
+                  reward=meta.get("reward", "tracking"), substeps=meta.get("substeps", 5))  # fmt: skip
+        if training:
+            kw.update({k: meta[k] for k in cls.TRAINING_ONLY if k in meta})
+        kw.update(overrides)
+        return cls(**kw)
 
 
 ####################################################################################################
@@ -428,6 +456,19 @@ class ImitationEnv:
         """(28,) the clip's mean hinge angles on ``env_id``'s body (see :func:`mean_pose`):
         where a policy trained from scratch starts its output bias."""
         return self._mean_pose[self.morphs[env_id]]
+
+    def reference(self, name: str, idx: np.ndarray | None = None) -> np.ndarray:
+        """Reference table ``name`` (a field of :class:`Reference`: ``qpos``, ``pos``, ``quat`` ...)
+        of every character at grid indices ``idx`` (N,), default its current time: ``(N, ...)``."""
+        return self._ref(name, self.start_idx + self.t_idx if idx is None else np.asarray(idx))
+
+    def reference_of(self, env_id: int) -> Reference:
+        """The reference tables of character ``env_id``'s body."""
+        return self._ref_of_env[env_id]
+
+    def physics_state(self) -> np.ndarray:
+        """(N, nstate) a copy of every character's full MuJoCo state (``mjSTATE_FULLPHYSICS``)."""
+        return self._state.copy()
 
     def _ref(self, name: str, idx: np.ndarray) -> np.ndarray:
         """Reference table ``name`` at per-env grid indices (N,) -> (N, ...)."""

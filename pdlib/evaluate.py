@@ -13,27 +13,18 @@ noise) for ``seconds`` or until the clip ends (non-cyclic clips).
 
 from __future__ import annotations
 
-import dataclasses
-import time
-
 import numpy as np
 
 from pdlib import motion as M
 from pdlib import policy as P
-from pdlib.env import CONTROL_HZ, EnvConfig, ImitationEnv, pose_error
+from pdlib import rollout as R
+from pdlib.env import EnvConfig
 
 
 def env_config_for(pol: P.Policy, **overrides) -> EnvConfig:
-    """The environment a policy was trained in (motion, body, terrain, reward), with overrides."""
-    from pdlib import character as C
-    from pdlib.terrain import Terrain
-
-    meta = pol.meta
-    morph = C.Morphology(**meta["morphology"]) if "morphology" in meta else "A"
-    terr = Terrain(**meta["terrain"]) if meta.get("terrain") else "flat"
-    cfg = EnvConfig(motion=meta.get("motion", "walk"), morph=morph, terrain=terr,
-                    reward=meta.get("reward", "tracking"), substeps=meta.get("substeps", 5))  # fmt: skip
-    return dataclasses.replace(cfg, **overrides)
+    """The environment a policy was trained in (motion, body, terrain, reward), with overrides
+    (:meth:`pdlib.env.EnvConfig.from_meta`, evaluation settings)."""
+    return EnvConfig.from_meta(pol.meta, **overrides)
 
 
 def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, batch: int = 256,
@@ -61,72 +52,16 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     """
     if motion_metrics:
         record = True
-    if n < 1:
-        raise ValueError(f"rollouts must be >= 1, got {n}")
-    t0 = time.perf_counter()
-    steps = int(round(seconds * CONTROL_HZ))
-    fell, alive_s, err, start_phase = np.zeros(n, bool), np.zeros(n), np.zeros(n), np.zeros(n)
-    causes: dict = {}
-    rec = {k: [] for k in ("sim_pos", "sim_quat", "ref_pos", "ref_quat")}
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=n, unit="rollout", desc="eval")
-    for b0 in range(0, n, batch):
-        nb = min(batch, n - b0)
-        cfg = env_config_for(pol, num_envs=nb, episode_seconds=seconds, seed=seed + b0, init_noise=init_noise,
-                             **env_overrides)  # fmt: skip
-        env = ImitationEnv(cfg)
-        obs = env.reset(seed=seed + b0)
-        starts, origins = env.start_idx.copy(), env.origin.copy()
-        ref_tables = list(env._ref_of_env)
-        start_phase[b0 : b0 + nb] = [r.phase[s] for r, s in zip(ref_tables, starts)]
-        alive = np.ones(nb, bool)
-        esum, ecount = np.zeros(nb), np.zeros(nb)
-        traj = {k: [] for k in rec}
-        for _ in range(steps):
-            act = pol.actor.act(obs, deterministic=True)
-            obs, _, term, trunc, info = env.step(act)
-            sp = env.step_poses  # poses at the end of the step, before any auto-reset
-            pos, quat, rpos, rquat = sp["pos"], sp["quat"], sp["ref_pos"], sp["ref_quat"]
-            e = pose_error(pos, quat, rpos, rquat)
-            esum += np.where(alive, e, 0.0)
-            ecount += alive
-            if record:
-                for k, v in zip(rec, (pos, quat, rpos, rquat)):
-                    traj[k].append(v.copy())
-            new_falls = alive & term
-            fell[b0 : b0 + nb] |= new_falls
-            if new_falls.any():
-                _count_causes(causes, info, new_falls, env.contact_bodies)
-            alive &= ~(term | trunc)
-            if not alive.any():
-                break
-        alive_s[b0 : b0 + nb] = ecount / CONTROL_HZ
-        err[b0 : b0 + nb] = esum / np.maximum(ecount, 1)
-        if record:
-            for k in rec:
-                arr = np.stack(traj[k], axis=1)  # (nb, T, 15, d)
-                for i in range(nb):
-                    rec[k].append(arr[i, : int(ecount[i])])
-            # the reference over the whole episode, not just what the character survived
-            for i in range(nb):
-                j = starts[i] + 1 + np.arange(steps)
-                j = np.minimum(j, len(ref_tables[i].pos) - 1)
-                rec["ref_pos"][b0 + i] = ref_tables[i].pos[j] + origins[i]
-                rec["ref_quat"][b0 + i] = ref_tables[i].quat[j]
-        env.close()
-        if bar is not None:
-            bar.update(nb)
-    if bar is not None:
-        bar.close()
+    res = R.run(pol, n=n, seconds=seconds, seed=seed, init_noise=init_noise, batch=batch, progress=progress,
+                record=("poses",) if record else (), **env_overrides)  # fmt: skip
+    fell, alive_s, err, start_phase, causes = (res["fell"], res["seconds"], res["tracking_error"], res["start_phase"],
+                                               res["fall_causes"])  # fmt: skip
+    rec = {k: res[k] for k in ("sim_pos", "sim_quat", "ref_pos", "ref_quat")} if record else {}
     defined = env_overrides.get("motion", pol.motion) not in M.FLOOR_MOTIONS
     out = dict(
         n=n, seconds_per_rollout=seconds, fell=fell, seconds=alive_s, tracking_error=err, start_phase=start_phase,
-        fall_causes=dict(sorted(causes.items(), key=lambda kv: -kv[1])),
-        fall_rate=float(fell.mean()) if defined else 0.0, fall_rate_defined=defined,
-        mean_tracking_error=float(err.mean()), wall_s=time.perf_counter() - t0,
+        fall_causes=causes, fall_rate=float(fell.mean()) if defined else 0.0, fall_rate_defined=defined,
+        mean_tracking_error=float(err.mean()), wall_s=res["wall_s"],
     )  # fmt: skip
     if record:
         out.update(rec)
@@ -168,17 +103,6 @@ def store_summary(path, pol: P.Policy, s: dict, seed: int = 0):
     """Keep a :func:`summary` in the policy file's metadata (``metrics``), rewritten atomically."""
     pol.meta.setdefault("metrics", {})[summary_key(s, seed)] = s
     P.save(path, pol.actor, {k: v for k, v in pol.meta.items() if k != "format_version"})
-
-
-def _count_causes(causes: dict, info: dict, falls: np.ndarray, contact_bodies: list):
-    """Add, for the characters ``falls`` (bool) that fell this step, what ended them."""
-    flags = {"diverged": info["diverged"], "root_height": info.get("low")}
-    if "touched" in info:  # (N, len(contact_bodies)) -> one flag per body
-        flags.update(zip(contact_bodies, info["touched"].T))
-    for name, flag in flags.items():
-        k = int((falls & flag).sum()) if flag is not None else 0
-        if k:
-            causes[name] = causes.get(name, 0) + k
 
 
 def fall_rate_by_phase(fell: np.ndarray, start_phase: np.ndarray, bins: int = 10) -> list:

@@ -474,14 +474,10 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
 
 def _run_config(env_cfg: EnvConfig, cfg: PPOConfig, obs_dim: int, cnp) -> dict:
     """What a run folder's checkpoint was made for: a resume must train the same thing."""
-    from pdlib import character as C
-    from pdlib.terrain import Terrain
-
-    first = lambda x: x[0] if isinstance(x, list) else x  # noqa: E731
+    m = env_cfg.to_meta()
     cnp_sha = P.file_sha256(P.resolve(cnp)) if cnp is not None else None
-    return dict(motion=env_cfg.motion, morphology=dataclasses.asdict(C.get_morphology(first(env_cfg.morph))),
-                terrain=Terrain.parse(first(env_cfg.terrain)).to_dict(), arch=cfg.arch, reward=env_cfg.reward,
-                pose_reward=env_cfg.pose_reward, obs_dim=obs_dim, cnp_sha256=cnp_sha, seed=cfg.seed)  # fmt: skip
+    return dict(motion=m["motion"], morphology=m["morphology"], terrain=m["terrain"], arch=cfg.arch, reward=m["reward"],
+                pose_reward=m["pose_reward"], obs_dim=obs_dim, cnp_sha256=cnp_sha, seed=cfg.seed)  # fmt: skip
 
 
 def _check_resume(saved: dict | None, now: dict, out: Path) -> None:
@@ -502,16 +498,8 @@ def _brief(v) -> str:
 
 
 def _save_policy(path, actor, env_cfg: EnvConfig, cfg: PPOConfig, st: TrainState, cnp_name, extra):
-    from pdlib import character as C
-    from pdlib.terrain import Terrain
-
-    morph = C.get_morphology(env_cfg.morph if not isinstance(env_cfg.morph, list) else env_cfg.morph[0])
-    terr = Terrain.parse(env_cfg.terrain if not isinstance(env_cfg.terrain, list) else env_cfg.terrain[0])
     meta = dict(
-        name=Path(path).stem, motion=env_cfg.motion, morphology=dataclasses.asdict(morph), terrain=terr.to_dict(),
-        reward=env_cfg.reward, substeps=env_cfg.substeps, pose_reward=env_cfg.pose_reward,
-        fall_height=env_cfg.fall_height, max_root_drift=env_cfg.max_root_drift,  # training-only terminations
-        max_pose_error=env_cfg.max_pose_error, max_trunk_drop=env_cfg.max_trunk_drop,
+        name=Path(path).stem, **env_cfg.to_meta(),  # the environment, read back by EnvConfig.from_meta
         cnp=cnp_name, cnp_lambda=cfg.cnp_lambda if cnp_name else 0.0,
         seed=cfg.seed, samples=st.samples, iterations=st.iteration, wall_s=round(st.wall_s, 1),
         ppo={k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},

@@ -262,34 +262,20 @@ def show_video(frames: np.ndarray, fps: float = 30.0, **kw):
 
 
 def policy_rollout_qpos(pol, seconds: float = 4.0, seed: int = 0, **env_overrides):
-    """(sim qpos (T, 35), reference qpos (T, 35), fell) of one deterministic rollout of ``pol``."""
-    from pdlib import evaluate
-    from pdlib.env import CONTROL_HZ, ImitationEnv
+    """(sim qpos (T, 35), reference qpos (T, 35), fell) of one deterministic rollout of ``pol``
+    (:func:`pdlib.rollout.run`, no start noise), up to its fall."""
+    from pdlib import rollout
 
-    cfg = evaluate.env_config_for(pol, num_envs=1, nthread=1, seed=seed, episode_seconds=seconds, **env_overrides)
-    env = ImitationEnv(cfg)
-    obs = env.reset(seed=seed)
-    sim, ref = [env.sim_state()[0][0]], [env._ref("qpos", env.start_idx)[0]]
-    fell = False
-    for _ in range(int(round(seconds * CONTROL_HZ))):
-        idx = env.start_idx + env.t_idx + 1
-        q_ref = env._ref("qpos", idx)[0].copy()
-        obs, _, term, trunc, _ = env.step(pol.actor.act(obs))
-        if term[0] or trunc[0]:
-            fell = bool(term[0])
-            break
-        sim.append(env.sim_state()[0][0])
-        ref.append(q_ref)
-    env.close()
-    return np.array(sim), np.array(ref), fell
+    res = rollout.run(pol, n=1, seconds=seconds, seed=seed, record=("qpos",), **{"nthread": 1, **env_overrides})
+    return res["sim_qpos"][0], res["ref_qpos"][0], bool(res["fell"][0])
 
 
 def policy_video(pol, seconds: float = 4.0, seed: int = 0, height: int = DEFAULT_SIZE[0],
                  width: int = DEFAULT_SIZE[1], **env_overrides) -> np.ndarray:
     """Frames of a policy rollout (left) beside its reference motion replayed kinematically (right)."""
-    from pdlib import character, evaluate
+    from pdlib import character, rollout
 
-    cfg = evaluate.env_config_for(pol, **env_overrides)
+    cfg = rollout.env_config(pol, **env_overrides)
     sim, ref, fell = policy_rollout_qpos(pol, seconds, seed, **env_overrides)
     model = character.load_model(cfg.morph)
     a = render_qpos(model, sim, height, width)
