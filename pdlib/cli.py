@@ -413,11 +413,20 @@ def read_recipe(path: str) -> dict:
             raise ValueError(f"{path} holds no recipe (trained before recipes were recorded): see its .recipe.toml")
         rec = dict(meta["recipe"])
     rec.pop("code_version", None)
+    stages = rec.pop("stage", None)
     known = train_option_names() - {"out", "restart", "no_progress"}
-    unknown = sorted(k for k in rec if k.replace("-", "_") not in known)
-    if unknown:
-        raise ValueError(f"recipe {path}: unknown train options {unknown} (known: {', '.join(sorted(known))})")
-    return {k.replace("-", "_"): v for k, v in rec.items()}
+    for where, d in [("", rec)] + [(f" [[stage]] {i + 1}", st) for i, st in enumerate(stages or [])]:
+        if not isinstance(d, dict):
+            raise ValueError(f"recipe {path}{where}: must be a table of train options")
+        unknown = sorted(k for k in d if k.replace("-", "_") not in known)
+        if unknown:
+            raise ValueError(f"recipe {path}{where}: unknown train options {unknown} (known: {', '.join(sorted(known))})")
+    out = {k.replace("-", "_"): v for k, v in rec.items()}
+    if stages is not None:
+        if not isinstance(stages, list) or not stages:
+            raise ValueError(f"recipe {path}: 'stage' must be a list of tables ([[stage]])")
+        out["stage"] = [{k.replace("-", "_"): v for k, v in st.items()} for st in stages]
+    return out
 
 
 def recipe_argv(rec: dict) -> list[str]:
@@ -784,15 +793,26 @@ def main(argv: list[str] | None = None) -> int:
         return int(e.code or 0)
     if getattr(args, "recipe", None):
         try:  # the recipe's options first, the ones typed here after them (argparse: the last one wins)
-            extra = recipe_argv(read_recipe(args.recipe))
+            rec = read_recipe(args.recipe)
         except (ValueError, FileNotFoundError) as e:
             print(f"pdlib train: error: {_one_line(e)}", file=sys.stderr)
             return 2
         i = argv.index("train") + 1
-        try:
-            args = build_parser().parse_args(argv[:i] + extra + argv[i:])
-        except SystemExit as e:
-            return int(e.code or 0)
+        stages = rec.pop("stage", None) or [{}]
+        for k, stage in enumerate(stages):  # a staged recipe: each stage resumes the run folder of the last
+            try:
+                args = build_parser().parse_args(argv[:i] + recipe_argv({**rec, **stage}) + argv[i:])
+            except SystemExit as e:
+                return int(e.code or 0)
+            if len(stages) > 1:
+                print(f"pdlib train: recipe stage {k + 1}/{len(stages)}", file=sys.stderr)
+            rc = _run(args)
+            if rc != 0 or k == len(stages) - 1:
+                return rc
+    return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return args.func(args)
     except (ValueError, FileNotFoundError, ImportError, OSError) as e:

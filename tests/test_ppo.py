@@ -231,3 +231,29 @@ def test_a_recipe_reruns_the_policy_that_recorded_it(tmp_path, capsys):
     capsys.readouterr()
     assert cli.main(["train", "--recipe", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "d")]) == 2
     assert "unknown train options ['wings']" in capsys.readouterr().err and not (tmp_path / "d").exists()
+
+
+def test_every_shipped_policy_has_a_recipe_of_known_options():
+    from pdlib import cli
+
+    base = P.shipped_policies_dir() / "base"
+    names = sorted(f.stem for f in base.glob("*.policy"))
+    assert names and all((base / f"{n}.recipe.toml").is_file() for n in names)
+    for n in names:
+        rec = cli.read_recipe(str(base / f"{n}.recipe.toml"))  # raises on an unknown option
+        stages = rec.pop("stage", [{}])
+        for st in stages:
+            args = cli.build_parser().parse_args(["train", "--out", "x"] + cli.recipe_argv({**rec, **st}))
+            meta = P.read_meta(base / f"{n}.policy")
+            assert args.motion == meta["motion"] and args.arch == meta["arch"]
+        assert cli.parse_samples(stages[-1].get("samples", rec.get("samples"))) >= meta["samples"] * 0.999
+
+
+def test_a_staged_recipe_runs_its_stages_in_one_run_folder(tmp_path, capsys):
+    from pdlib import cli
+
+    (tmp_path / "r.toml").write_text('motion = "tpose"\ncnp = "none"\nnum_envs = 8\n'
+                                     "[[stage]]\nsamples = 512\n[[stage]]\nsamples = 1024\nlr_actor = 3e-5\n")
+    assert cli.main(["train", "--recipe", str(tmp_path / "r.toml"), "--out", str(tmp_path / "run"), "--no-progress"]) == 0
+    log = ppo.load_log(tmp_path / "run" / "log.csv")
+    assert [r["lr_actor"] for r in log] == [1e-4, 1e-4, 3e-5, 3e-5] and log[-1]["samples"] == 1024
