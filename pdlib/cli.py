@@ -496,35 +496,39 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _add_train(sub) -> None:
+    from pdlib.config import dataclass_fields
+
+    E, T = dataclass_fields("pdlib.env", "EnvConfig"), dataclass_fields("pdlib.ppo", "PPOConfig")
     p = sub.add_parser("train", help="train an imitation policy with PPO (+ CNP); resumable")
-    p.add_argument("--motion", type=motion_arg, default="walk", help="clip name or 'tpose'")
-    p.add_argument("--morph", type=body_arg, default="A", help="body: preset letter A-J, 'A+X', 'A+3X' or 'height=1.8,thigh=0.28'")
-    p.add_argument("--terrain", type=terrain_arg, default="flat", help="'flat' or 'SCALE,DEPTH[,SEED]'")
+    p.add_argument("--motion", type=motion_arg, default=E["motion"][0], help="clip name or 'tpose'")
+    p.add_argument("--morph", type=body_arg, default=E["morph"][0],
+                   help="body: preset letter A-J, 'A+X', 'A+3X' or 'height=1.8,thigh=0.28'")
+    p.add_argument("--terrain", type=terrain_arg, default=E["terrain"][0], help="'flat' or 'SCALE,DEPTH[,SEED]'")
     p.add_argument("--cnp", default="tpose", help="CNP policy file or shipped name ('tpose' = base/tpose; 'none')")
-    p.add_argument("--cnp-lambda", type=nonneg_float, default=0.02, help="CNP weight (paper: 0.02)")
-    p.add_argument("--cnp-recentre", default="auto", choices=["auto", "always", "never"],
+    p.add_argument("--cnp-lambda", type=nonneg_float, default=T["cnp_lambda"][0], help=T["cnp_lambda"][1])
+    p.add_argument("--cnp-recentre", default=T["cnp_recentre"][0], choices=["auto", "always", "never"],
                    help="shift the CNP's output bias to the clip's mean pose (auto: if the CNP's motion differs)")
     p.add_argument("--cnp-in-adam", action="store_true",
                    help="add the CNP term to Adam's loss instead of a decoupled step (measured: worse, see README)")
-    p.add_argument("--pose-reward", default="hinge", choices=["hinge", "rotation"],
+    p.add_argument("--pose-reward", default=E["pose_reward"][0], choices=["hinge", "rotation"],
                    help="pose term: per-hinge errors, or per-joint rotation angles as DeepMimic (used for dance_a)")
-    p.add_argument("--fall-height", type=pos_float, default=0.5, metavar="M",
+    p.add_argument("--fall-height", type=pos_float, default=E["fall_height"][0], metavar="M",
                    help="end a training episode when the root is M metres below the reference's "
                         "(evaluation always uses 0.5)")
-    p.add_argument("--max-root-drift", type=pos_float, default=None, metavar="M",
+    p.add_argument("--max-root-drift", type=pos_float, default=E["max_root_drift"][0], metavar="M",
                    help="also end a training episode when the root strays M metres from the reference path "
                         "(used for cartwheel; evaluation never does)")
-    p.add_argument("--max-pose-error", type=pos_float, default=None, metavar="M",
+    p.add_argument("--max-pose-error", type=pos_float, default=E["max_pose_error"][0], metavar="M",
                    help="also end a training episode when the pose error (the evaluation's tracking error) "
                         "exceeds M metres (evaluation never does)")
-    p.add_argument("--max-trunk-drop", type=pos_float, default=None, metavar="M",
+    p.add_argument("--max-trunk-drop", type=pos_float, default=E["max_trunk_drop"][0], metavar="M",
                    help="also end a training episode when the root, chest or neck is M metres below the "
                         "reference's height for it (tried for cartwheel; evaluation never does)")
-    p.add_argument("--samples", type=samples_arg, default="20M", help="environment steps, e.g. 500k, 20M")
-    p.add_argument("--seed", type=nonneg_int, default=0)
-    p.add_argument("--arch", default="compact", choices=["compact", "big"])
-    p.add_argument("--reward", default="tracking", choices=["tracking", "amp"])
-    p.add_argument("--num-envs", type=pos_int, default=128)
+    p.add_argument("--samples", type=samples_arg, default=T["samples"][0], help="environment steps, e.g. 500k, 20M")
+    p.add_argument("--seed", type=nonneg_int, default=T["seed"][0], help=T["seed"][1])
+    p.add_argument("--arch", default=T["arch"][0], choices=["compact", "big"], help=T["arch"][1])
+    p.add_argument("--reward", default=E["reward"][0], choices=["tracking", "amp"], help=E["reward"][1])
+    p.add_argument("--num-envs", type=pos_int, default=T["num_envs"][0], help=T["num_envs"][1])
     p.add_argument("--threads", type=pos_int, default=None,
                    help="threads of the physics pool (default: every core; the set builder splits the cores)")
     p.add_argument("--lr-actor", type=pos_float, default=None,

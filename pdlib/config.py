@@ -57,6 +57,36 @@ def code_version() -> str:
     return f"pdlib {__version__}" + (f" ({rev})" if rev else "")
 
 
+def dataclass_fields(module: str, cls: str) -> dict[str, tuple[object, str]]:
+    """``{field: (default, docstring)}`` of a config dataclass, read from its source without
+    importing the module (so ``pdlib --help`` stays instant while the CLI takes every default and
+    help text from the dataclass: one source). Fields without a literal default are left out."""
+    import ast
+    import importlib.util
+
+    spec = importlib.util.find_spec(module)
+    if spec is None or spec.origin is None:
+        raise ImportError(f"no module {module}")
+    tree = ast.parse(Path(spec.origin).read_text())
+    node = next((n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls), None)
+    if node is None:
+        raise ValueError(f"{module} has no class {cls}")
+    out: dict[str, tuple[object, str]] = {}
+    body = node.body
+    for i, stmt in enumerate(body):
+        if not (isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name) and stmt.value is not None):
+            continue
+        try:
+            default = ast.literal_eval(stmt.value)
+        except ValueError:
+            continue
+        nxt = body[i + 1] if i + 1 < len(body) else None
+        doc = nxt.value.value if isinstance(nxt, ast.Expr) and isinstance(getattr(nxt, "value", None), ast.Constant) \
+            and isinstance(nxt.value.value, str) else ""  # fmt: skip
+        out[stmt.target.id] = (default, " ".join(doc.split()))
+    return out
+
+
 def data_dir() -> Path:
     """Data shipped inside the package (policies, encoder weights)."""
     return Path(__file__).resolve().parent / "data"

@@ -69,3 +69,17 @@ def test_bench_train_breakdown_sums_to_the_total(capsys):
                                      "critic_update", "log_checkpoint", "other"}  # fmt: skip
     assert abs(sum(r["breakdown_s"].values()) - r["wall_s"]) <= 0.05 * r["wall_s"]
     assert r["breakdown_s"]["physics"] > 0 and all(v >= -1e-3 for v in r["breakdown_s"].values())
+
+
+def test_train_defaults_are_the_config_dataclasses_defaults():
+    """One source for every default: the CLI reads them from EnvConfig and PPOConfig."""
+    from pdlib.env import EnvConfig
+    from pdlib.ppo import PPOConfig
+
+    a = cli.build_parser().parse_args(["train", "--out", "x"])
+    e, p = EnvConfig(), PPOConfig()
+    for k in ("motion", "morph", "terrain", "reward", "pose_reward", "fall_height", "max_root_drift", "max_pose_error",
+              "max_trunk_drop"):  # fmt: skip
+        assert getattr(a, k) == getattr(e, k), k
+    for k in ("samples", "seed", "arch", "num_envs", "cnp_lambda", "cnp_recentre"):
+        assert getattr(a, k) == getattr(p, k), k
