@@ -695,6 +695,9 @@ def _cmd_set(args: argparse.Namespace) -> int:
         done = sum(1 for j in spec.jobs if j.name in man["jobs"])
         print(f"set {spec.name}: {done}/{len(spec.jobs)} jobs done; manifest {Path(args.out or spec.default_out()) / sets.MANIFEST}")
         return 0
+    if args.markdown:
+        print(sets.report_markdown(spec, out=args.out), end="")
+        return 0
     rows = sets.status(spec, out=args.out, runs=args.runs)
     if args.json:
         print(json.dumps(rows))
@@ -731,6 +734,8 @@ def _add_set(sub) -> None:
             q.add_argument("--no-progress", action="store_true")
         else:
             q.add_argument("--json", action="store_true", help="print the rows as one JSON list")
+            q.add_argument("--markdown", action="store_true",
+                           help="print the build sessions and the finished jobs as markdown tables")
         q.set_defaults(func=_cmd_set)
 
 

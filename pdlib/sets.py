@@ -612,3 +612,29 @@ def _run_ray(args: list, finish, address: str | None, threads: int) -> None:
     finally:
         if started_here:
             ray.shutdown()
+
+
+def report_markdown(spec: SetSpec, out: str | Path | None = None) -> str:
+    """The set's build so far as markdown: one row per build session (runner, jobs finished,
+    wall time, policies per hour) and one per finished job (its evaluation)."""
+    out = Path(out) if out else spec.default_out()
+    man = read_manifest(out, spec)
+    lines = ["| build started (UTC) | runner | threads per job | jobs finished | wall time | policies per hour |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
+    for b in man["builds"]:
+        rate = 3600 * b["jobs_finished"] / b["wall_s"] if b["wall_s"] else float("nan")
+        lines.append(f"| {b['started']} | {b['runner']} | {b['threads_per_job']} | {b['jobs_finished']} | "
+                     f"{b['wall_s'] / 60:.1f} min | {rate:.1f} |")  # fmt: skip
+    done = [j for j in spec.jobs if j.name in man["jobs"]]
+    lines += ["", f"{len(done)} of {len(spec.jobs)} jobs done; build time so far {man.get('build_wall_s', 0) / 3600:.2f} h "
+              f"(the manifest's `build_wall_s`), training time {man.get('train_wall_s_total', 0) / 3600:.2f} h.", "",
+              "| job | split | falls | tracking error (m) | DTW median (m) | FMD | samples | training (min) |",
+              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    fmt = lambda v, d: "–" if v is None else f"{v:.{d}f}"  # noqa: E731
+    for j in done:
+        e = man["jobs"][j.name]
+        flag = " (flagged)" if e.get("flagged") else ""
+        lines.append(f"| {j.name} | {j.split} | {100 * e['fall_rate']:.1f} %{flag} | {fmt(e['tracking_error'], 3)} | "
+                     f"{fmt(e.get('dtw_median'), 2)} | {fmt(e.get('fmd'), 2)} | {e['samples'] / 1e6:.1f}M | "
+                     f"{e['train_wall_s'] / 60:.1f} |")  # fmt: skip
+    return "\n".join(lines) + "\n"

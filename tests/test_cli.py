@@ -83,3 +83,15 @@ def test_train_defaults_are_the_config_dataclasses_defaults():
         assert getattr(a, k) == getattr(e, k), k
     for k in ("samples", "seed", "arch", "num_envs", "cnp_lambda", "cnp_recentre"):
         assert getattr(a, k) == getattr(p, k), k
+
+
+def test_reproduce_quick_makes_every_registered_figure_and_the_gallery(figdir):
+    from pdlib import reproduce
+
+    made = reproduce.run("quick")
+    names = {p.name for p in made}
+    for key in reproduce.FIGURES:
+        assert any(reproduce._belongs(key, n) for n in names), f"{key} made no file"
+    gallery = (figdir / "README.md").read_text()
+    assert all(f"--only {key}`" in gallery for key in reproduce.FIGURES)
+    assert all(p.stat().st_size > 1000 for p in made)

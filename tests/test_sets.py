@@ -66,6 +66,9 @@ def test_tiny_set_builds_once_with_checksummed_files_and_metrics(tmp_path, capsy
     capsys.readouterr()
     assert main(["set", "status", str(spec), "--runs", str(tmp_path / "runs")]) == 0
     assert "3 done, 0 running, 0 started, 0 todo" in capsys.readouterr().out
+    assert main(["set", "status", str(spec), "--markdown"]) == 0
+    md = capsys.readouterr().out
+    assert "| tpose-A+3D-s1 | test |" in md and "| local x1 | " in md and "3 of 3 jobs done" in md
 
 
 def test_a_killed_build_resumes_and_loses_no_finished_iteration(tmp_path):
