@@ -63,25 +63,31 @@ def samples_arg(text):
         raise argparse.ArgumentTypeError(str(e).removeprefix("--samples ")) from None
 
 
+def _checked_by(parse):
+    """An argparse type that keeps the text but checks it with ``parse`` (a ValueError: one line)."""
+
+    def check(text):
+        try:
+            parse(text)
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+        return text
+
+    return check
+
+
 def body_arg(text):
     """A body in the kit's syntax (``character.get_morphology``), kept as text."""
     from pdlib import character
 
-    try:
-        character.get_morphology(text)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-    return text
+    return _checked_by(character.get_morphology)(text)
 
 
 def terrain_arg(text):
+    """A terrain, ``"flat"`` or ``"SCALE,DEPTH[,SEED]"`` (``Terrain.parse``), kept as text."""
     from pdlib.terrain import Terrain
 
-    try:
-        Terrain.parse(text)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-    return text
+    return _checked_by(Terrain.parse)(text)
 
 
 def motion_arg(text):

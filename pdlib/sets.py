@@ -193,6 +193,19 @@ def _slug(text: str) -> str:
     return keep.strip("_") or "x"
 
 
+def _checked_list(c: dict, key: str, default: list, parse, where: str) -> list:
+    """``c[key]``: a non-empty list whose every entry ``parse`` accepts; SetError names the key."""
+    items = c.get(key, default)
+    if not isinstance(items, list) or not items:
+        raise SetError(f"{where}: '{key}' must be a non-empty list, got {items!r}")
+    for x in items:
+        try:
+            parse(x)
+        except (ValueError, TypeError) as e:
+            raise SetError(f"{where}: '{key}': {e}") from None
+    return items
+
+
 def load_spec(name_or_path: str | Path) -> SetSpec:
     """Parse and check a spec; :class:`SetError` names the key of the first problem."""
     from pdlib import character as C
@@ -262,22 +275,8 @@ def load_spec(name_or_path: str | Path) -> SetSpec:
         if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
                                                                   for s in seeds):  # fmt: skip
             raise SetError(f"{gw}: 'seeds' must be a non-empty list of integers >= 0, got {seeds!r}")
-        bodies = c.get("bodies", ["A"])
-        if not isinstance(bodies, list) or not bodies:
-            raise SetError(f"{gw}: 'bodies' must be a non-empty list of bodies, got {bodies!r}")
-        for b in bodies:
-            try:
-                C.get_morphology(b)
-            except (ValueError, TypeError) as e:
-                raise SetError(f"{gw}: 'bodies': {e}") from None
-        terrains = c.get("terrains", ["flat"])
-        if not isinstance(terrains, list) or not terrains:
-            raise SetError(f"{gw}: 'terrains' must be a non-empty list, got {terrains!r}")
-        for t in terrains:
-            try:
-                Terrain.parse(t)
-            except (ValueError, TypeError) as e:
-                raise SetError(f"{gw}: 'terrains': {e}") from None
+        bodies = _checked_list(c, "bodies", ["A"], C.get_morphology, gw)
+        terrains = _checked_list(c, "terrains", ["flat"], Terrain.parse, gw)
         tag = c.get("tag")
         for b in bodies:
             for t in terrains:
