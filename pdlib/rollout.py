@@ -85,7 +85,8 @@ def run(pol, n: int = 1, seconds: float = 10.0, seed: int = 0, init_noise: float
         qsim = [[q] for q in env.sim_state()[0]] if "qpos" in record else None
         qref = [[q] for q in env.reference("qpos")] if "qpos" in record else None
         t_loop = time.perf_counter()
-        for _ in range(steps):
+        done_steps = 0
+        for _step in range(steps):
             act = pol.actor.act(obs, deterministic=True)
             if "state" in record:
                 out["states"].append(env.physics_state())
@@ -109,10 +110,11 @@ def run(pol, n: int = 1, seconds: float = 10.0, seed: int = 0, init_noise: float
             if new_falls.any():
                 count_causes(causes, info, new_falls, env.contact_bodies)
             alive &= ~(term | trunc)
+            done_steps += 1
             if not keep_going and not alive.any():
                 break
         loop_s += time.perf_counter() - t_loop
-        steps_done += nb * (_ + 1)
+        steps_done += nb * done_steps
         alive_s[b0 : b0 + nb] = ecount / CONTROL_HZ
         err[b0 : b0 + nb] = esum / np.maximum(ecount, 1)
         if "poses" in record:

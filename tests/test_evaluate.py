@@ -137,3 +137,13 @@ def test_dtw_of_a_fallen_rollout_is_taken_over_the_span_it_survived():
     whole = M.point_cloud_from_poses(res["ref_pos"][fell[0]], res["ref_quat"][fell[0]], centres)
     short = M.point_cloud_from_poses(res["sim_pos"][fell[0]], res["sim_quat"][fell[0]], centres)
     assert res["dtw"][fell[0]] < Mx.dtw_distance_batch([short], [whole])[0]  # the old protocol scored it worse
+
+
+def test_the_rollout_loop_counts_character_steps_and_records_states():
+    from pdlib import rollout
+
+    pol = P.load(P.resolve("base/tpose"))
+    r = rollout.run(pol, n=3, seconds=0.5, record=("state", "qpos"), keep_going=True, nthread=1)
+    assert r["character_steps"] == 3 * 15 and r["states"].shape[:2] == (15, 3) and r["actions"].shape == (15, 3, 28)
+    # the start and the 14 steps before the last, which ends the episode at the time limit
+    assert 0 < r["loop_s"] <= r["wall_s"] and all(len(q) == 15 for q in r["sim_qpos"])
