@@ -672,15 +672,5 @@ class ImitationEnv:
 
 
 ####################################################################################################
-# Gymnasium-style vector API
+# The Gymnasium interfaces (pdlib/Imitation-v0, ImitationVecEnv) live in pdlib.gym_env
 ####################################################################################################
-
-
-def __getattr__(name: str):
-    """``ImitationVecEnv`` lives in :mod:`pdlib.gym_env` (it needs gymnasium); imported on use, so
-    that ``from pdlib.env import ImitationVecEnv`` keeps working without a circular import."""
-    if name == "ImitationVecEnv":
-        from pdlib.gym_env import ImitationVecEnv
-
-        return ImitationVecEnv
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

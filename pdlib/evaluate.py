@@ -165,3 +165,19 @@ def snapshot_curve(run_dir, n: int = 64, seconds: float = 10.0, seed: int = 0) -
         rows.append(dict(file=f.name, wall_s=pol.meta["wall_s"], samples=pol.meta["samples"], fall_rate=res["fall_rate"],
                          tracking_error=res["mean_tracking_error"], mean_seconds=float(res["seconds"].mean())))  # fmt: skip
     return sorted(rows, key=lambda r: r["wall_s"])
+
+
+def fall_rate(policy, n: int = 1024, seconds: float = 10.0, seed: int = 0, **env_overrides) -> dict:
+    """Falling rate over ``n`` seeded rollouts of ``seconds`` each (Won and Lee 2019; paper Sec. 4).
+
+    A fall is what ends an episode early in :class:`pdlib.env.ImitationEnv`: a forbidden body
+    touches the ground (any but the feet; hands too are allowed for cartwheel, crawl, roll,
+    getups, backflip) or the root drops 0.5 m below the reference. For motions that lie on the
+    floor (crawl, roll, getups) the rate is reported as 0 with ``defined=False``, as in the paper.
+    ``policy``: a :class:`pdlib.policy.Policy`, a file or a shipped name. Returns
+    ``{"fall_rate", "defined", "falls", "n", "wall_s"}``.
+    """
+    pol = policy if isinstance(policy, P.Policy) else P.load(P.resolve(policy))
+    res = rollouts(pol, n=n, seconds=seconds, seed=seed, **env_overrides)
+    return dict(fall_rate=res["fall_rate"], defined=res["fall_rate_defined"], falls=int(res["fell"].sum()), n=n,
+                wall_s=res["wall_s"])  # fmt: skip

@@ -39,7 +39,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from pdlib.metrics import check_cloud, root_frame
+from pdlib.metrics import check_cloud, frechet_distance, root_frame  # noqa: F401 (frechet_distance: fmd's API too)
 
 FORMAT = "pdlib-fmd-1"
 POINTS = 120  # 15 bodies x 8 cube corners (motion.point_cloud)
@@ -310,34 +310,6 @@ def load_encoder(path: str | Path | None = None) -> MotionEncoder:
 ####################################################################################################
 # The Fréchet distance (paper Sec. 4)
 ####################################################################################################
-
-
-def frechet_distance(mu1, S1, mu2, S2, eps: float = 1e-6) -> float:
-    """Fréchet distance between Gaussians N(mu1, S1) and N(mu2, S2).
-
-    # Eq. (FMD): FMD = ||mu_g - mu_r||^2 + tr(S_g + S_r - 2 (S_g S_r)^(1/2))  (paper Sec. 4)
-    ``scipy.linalg.sqrtm`` of the product; its tiny imaginary part (numerical noise, the
-    product of two PSD matrices has real non-negative eigenvalues) is dropped, and when the
-    product is singular ``eps * I`` is added to both covariances (as pytorch-fid does).
-    The result is clamped at 0 against round-off.
-    """
-    from scipy import linalg
-
-    mu1, mu2 = np.atleast_1d(np.asarray(mu1, np.float64)), np.atleast_1d(np.asarray(mu2, np.float64))
-    S1, S2 = np.atleast_2d(np.asarray(S1, np.float64)), np.atleast_2d(np.asarray(S2, np.float64))
-    d = len(mu1)
-    if mu2.shape != (d,) or S1.shape != (d, d) or S2.shape != (d, d):
-        raise ValueError(f"expected mu (d,) and Sigma (d, d) twice; got {mu1.shape}, {S1.shape}, {mu2.shape}, {S2.shape}")
-    if not all(np.isfinite(a).all() for a in (mu1, mu2, S1, S2)):
-        raise ValueError("means and covariances must be finite")
-    covmean = linalg.sqrtm(S1 @ S2)
-    if not np.isfinite(covmean).all():
-        off = eps * np.eye(d)
-        covmean = linalg.sqrtm((S1 + off) @ (S2 + off))
-    if np.iscomplexobj(covmean):
-        covmean = covmean.real
-    diff = mu1 - mu2
-    return max(0.0, float(diff @ diff + np.trace(S1) + np.trace(S2) - 2.0 * np.trace(covmean)))
 
 
 def fmd(sim, ref, encoder: MotionEncoder | None = None, stride: int = 1) -> float:

@@ -347,8 +347,6 @@ def compare_policies(rollouts: dict, refs, encoder=None, floor_motion: bool = Fa
         ref = refs[kind] if isinstance(refs, dict) else refs
         res = {"dtw": dtw_distance_batch(pcs, ref), "fall": np.zeros_like(fell) if floor_motion else fell}
         if encoder is not None:
-            from pdlib.fmd import frechet_distance
-
             fr = fmd_ref if fmd_ref is not None else ref
             fr_list = fr if isinstance(fr, (list, tuple)) or np.ndim(fr) == 4 else [fr] * len(pcs)
             cache: dict[int, tuple] = {}  # one statistics per distinct reference array
@@ -383,24 +381,33 @@ def as_rollouts(pcs: Sequence[np.ndarray], fell=None) -> dict:
 
 
 ####################################################################################################
-# Falling rate (paper Sec. 4)
+# Frechet distance (FMD's formula; the encoder is in pdlib.fmd)
 ####################################################################################################
 
 
-def fall_rate(policy, n: int = 1024, seconds: float = 10.0, seed: int = 0, **env_overrides) -> dict:
-    """Falling rate over ``n`` seeded rollouts of ``seconds`` each (Won and Lee 2019; paper Sec. 4).
+def frechet_distance(mu1, S1, mu2, S2, eps: float = 1e-6) -> float:
+    """Fréchet distance between Gaussians N(mu1, S1) and N(mu2, S2).
 
-    A fall is what ends an episode early in :class:`pdlib.env.ImitationEnv`: a forbidden body
-    touches the ground (any but the feet; hands too are allowed for cartwheel, crawl, roll,
-    getups, backflip) or the root drops 0.5 m below the reference. For motions that lie on the
-    floor (crawl, roll, getups) the rate is reported as 0 with ``defined=False``, as in the paper.
-    ``policy``: a :class:`pdlib.policy.Policy`, a file or a shipped name. Returns
-    ``{"fall_rate", "defined", "falls", "n", "wall_s"}``.
+    # Eq. (FMD): FMD = ||mu_g - mu_r||^2 + tr(S_g + S_r - 2 (S_g S_r)^(1/2))  (paper Sec. 4)
+    ``scipy.linalg.sqrtm`` of the product; its tiny imaginary part (numerical noise, the
+    product of two PSD matrices has real non-negative eigenvalues) is dropped, and when the
+    product is singular ``eps * I`` is added to both covariances (as pytorch-fid does).
+    The result is clamped at 0 against round-off.
     """
-    from pdlib import evaluate
-    from pdlib import policy as P
+    from scipy import linalg
 
-    pol = policy if isinstance(policy, P.Policy) else P.load(P.resolve(policy))
-    res = evaluate.rollouts(pol, n=n, seconds=seconds, seed=seed, **env_overrides)
-    return dict(fall_rate=res["fall_rate"], defined=res["fall_rate_defined"], falls=int(res["fell"].sum()), n=n,
-                wall_s=res["wall_s"])  # fmt: skip
+    mu1, mu2 = np.atleast_1d(np.asarray(mu1, np.float64)), np.atleast_1d(np.asarray(mu2, np.float64))
+    S1, S2 = np.atleast_2d(np.asarray(S1, np.float64)), np.atleast_2d(np.asarray(S2, np.float64))
+    d = len(mu1)
+    if mu2.shape != (d,) or S1.shape != (d, d) or S2.shape != (d, d):
+        raise ValueError(f"expected mu (d,) and Sigma (d, d) twice; got {mu1.shape}, {S1.shape}, {mu2.shape}, {S2.shape}")
+    if not all(np.isfinite(a).all() for a in (mu1, mu2, S1, S2)):
+        raise ValueError("means and covariances must be finite")
+    covmean = linalg.sqrtm(S1 @ S2)
+    if not np.isfinite(covmean).all():
+        off = eps * np.eye(d)
+        covmean = linalg.sqrtm((S1 + off) @ (S2 + off))
+    if np.iscomplexobj(covmean):
+        covmean = covmean.real
+    diff = mu1 - mu2
+    return max(0.0, float(diff @ diff + np.trace(S1) + np.trace(S2) - 2.0 * np.trace(covmean)))

@@ -164,7 +164,7 @@ def spec_path(name_or_path: str | Path) -> Path:
 
 
 def _samples(v, where: str) -> int:
-    from pdlib.cli import parse_samples
+    from pdlib.train_args import parse_samples
 
     try:
         return parse_samples(v)
@@ -173,7 +173,7 @@ def _samples(v, where: str) -> int:
 
 
 def _train_options(opts, where: str) -> tuple:
-    from pdlib.cli import train_option_names
+    from pdlib.train_args import train_option_names
 
     if not isinstance(opts, dict):
         raise SetError(f"{where}: [train] must be a table of pdlib train options")
@@ -398,14 +398,14 @@ def run_job(job: Job, set_info: dict, runs_dir: str | Path, threads: int | None,
 
     from pdlib import evaluate
     from pdlib import policy as P
-    from pdlib.cli import build_parser, train_from_args
+    from pdlib.train_args import parse_train_args, train_from_args
 
     run_dir = Path(runs_dir) / job.name
     t0 = time.time()
     try:
         with _job_lock(run_dir):
             torch.set_num_threads(1)
-            args = build_parser().parse_args(job.argv(run_dir, threads))
+            args = parse_train_args(job.argv(run_dir, threads)[1:])  # without the word 'train'
             path = train_from_args(args, meta={"set": dict(set_info, job=job.name, split=job.split)})
             t_train = time.time() - t0
             pol = P.load(path)

@@ -108,11 +108,11 @@ def test_diverged_simulation_counts_as_a_fall():
 def test_fall_rate_metric():
     from pdlib import metrics
 
-    r = metrics.fall_rate("base/tpose", n=4, seconds=1.0)
+    r = evaluate.fall_rate("base/tpose", n=4, seconds=1.0)
     assert r["defined"] and r["n"] == 4 and 0 <= r["falls"] <= 4
-    still_on_walk = metrics.fall_rate("base/tpose", n=4, seconds=3.0, motion="walk")
+    still_on_walk = evaluate.fall_rate("base/tpose", n=4, seconds=3.0, motion="walk")
     assert still_on_walk["fall_rate"] == 1.0  # holding a T-pose while the walk moves on: it falls
-    crawl = metrics.fall_rate("base/tpose", n=2, seconds=0.5, motion="crawl")
+    crawl = evaluate.fall_rate("base/tpose", n=2, seconds=0.5, motion="crawl")
     assert crawl["fall_rate"] == 0.0 and not crawl["defined"]
 
 

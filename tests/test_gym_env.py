@@ -65,9 +65,6 @@ def test_spaces_match_actuators():
 
 
 def test_vector_env_api():
-    from pdlib.env import ImitationVecEnv as reexported  # the old import path still works
-
-    assert reexported is ImitationVecEnv
     venv = ImitationVecEnv(motion="tpose", num_envs=2, nthread=1)
     assert isinstance(venv, VectorEnv) and venv.num_envs == 2
     assert venv.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP
