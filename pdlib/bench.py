@@ -4,7 +4,7 @@
 
 * ``raw_physics_steps_per_s``: plain ``mj_step`` loops in C (``mujoco.rollout`` over every core)
   from exactly the (state, control) pairs the environment stepped from, nothing else;
-* ``env_steps_per_s``: 30-Hz control steps of :class:`pdlib.env.ImitationEnv` with the compact
+* ``env_steps_per_s``: 30-Hz control steps of :class:`pdlib.sim.env.ImitationEnv` with the compact
   actor in the loop (observation, reward, termination, resets included);
 * ``ratio = env_steps_per_s * substeps / raw_physics_steps_per_s`` (1.0 = no overhead at all).
 
@@ -13,7 +13,7 @@ Each is the median of ``repeats`` timings taken in the same process, one after t
 ``train()`` measures a fixed short ``pdlib train`` run (its defaults: walk on A from the T-pose
 CNP, 128 characters, horizon 32) and, in the same process, the raw physics limit in samples/s
 (raw physics steps/s over ``substeps``); it reports their ratio and where the wall time went
-(:data:`pdlib.ppo.PHASES`, summing to the total).
+(:data:`pdlib.rl.ppo.PHASES`, summing to the total).
 """
 
 from __future__ import annotations
@@ -31,9 +31,9 @@ def sim(num_envs: int = 128, control_steps: int = 60, repeats: int = 3, seed: in
     import torch
     from mujoco import rollout as mjr
 
-    from pdlib import rollout
-    from pdlib.env import EnvConfig, ImitationEnv
-    from pdlib.policy import CompactActor, Policy
+    from pdlib.sim import rollout
+    from pdlib.sim.env import EnvConfig, ImitationEnv
+    from pdlib.rl.policy import CompactActor, Policy
 
     torch.set_num_threads(1)
     over = {} if threads is None else dict(nthread=threads)
@@ -77,8 +77,8 @@ def train(iterations: int = 40, seed: int = 0, threads: int | None = None) -> di
 
     import torch
 
-    from pdlib import ppo
-    from pdlib.env import EnvConfig
+    from pdlib.rl import ppo
+    from pdlib.sim.env import EnvConfig
 
     env_cfg = EnvConfig(motion="walk", **({} if threads is None else dict(nthread=threads)))
     cfg = ppo.PPOConfig(seed=seed)
@@ -123,13 +123,13 @@ def workers(iterations: int = 20, seed: int = 0) -> dict:
 
 def ray_overhead(seed: int = 0) -> dict:
     """Seconds Ray adds to one set job: the same tiny job (T-pose, 2 PPO iterations of 8
-    characters, 4 evaluation rollouts) by :func:`pdlib.sets.run_job` in this process and as a
+    characters, 4 evaluation rollouts) by :func:`pdlib.policyset.builder.run_job` in this process and as a
     Ray task of a local Ray (``ray.init`` timed apart)."""
     import tempfile
 
     import ray
 
-    from pdlib import sets
+    from pdlib.policyset import builder as sets
 
     job = sets.Job(name="bench", split="train", motion="tpose", body="A", terrain="flat", seed=seed, cnp="none",
                    cnp_lambda=0.0, samples=2 * 8 * 32, max_minutes=None, train=(("num_envs", 8),))  # fmt: skip
@@ -166,7 +166,7 @@ def sb3(steps: int = 4096, motion: str = "walk", seed: int = 0) -> dict:
     import torch
     from stable_baselines3 import PPO
 
-    import pdlib.gym_env  # noqa: F401  (registers pdlib/Imitation-v0)
+    import pdlib.sim.gym_env  # noqa: F401  (registers pdlib/Imitation-v0)
 
     torch.set_num_threads(1)
     env = gym.make("pdlib/Imitation-v0", motion=motion, morph="A", terrain="flat", nthread=1)

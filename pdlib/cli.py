@@ -17,7 +17,7 @@ from typing import Callable
 
 from pdlib import __version__
 from pdlib.config import PROFILES
-from pdlib.train_args import (  # noqa: F401  (argument types and the train command; re-exported)
+from pdlib.rl.train_args import (  # noqa: F401  (argument types and the train command; re-exported)
     Parser, add_train_parser, body_arg, motion_arg, nonneg_float, nonneg_int, parse_samples, pos_float, pos_int,
     read_recipe, recipe_argv, recipe_toml, samples_arg, terrain_arg, train_from_args, train_option_names, train_recipe,
     unit_float,
@@ -31,7 +31,8 @@ from pdlib.train_args import (  # noqa: F401  (argument types and the train comm
 def _cmd_info(args: argparse.Namespace) -> int:
     import platform
 
-    from pdlib import motion, render
+    from pdlib.body import motion
+    from pdlib.sim import render
 
     lines = [f"pdlib {__version__}", f"python {platform.python_version()} ({sys.executable})"]
     for mod in ("numpy", "scipy", "torch", "mujoco", "matplotlib", "sklearn", "mediapy", "ipywidgets"):
@@ -61,7 +62,7 @@ def _add_info(sub) -> None:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from pdlib import reproduce
+    from pdlib.figures import reproduce
 
     reproduce.run(profile=args.profile, only=args.only)
     return 0
@@ -104,14 +105,14 @@ def _add_bench(sub) -> None:
 
 
 ####################################################################################################
-# dm: the policy-space diffusion model (pdlib.dm)
+# dm: the policy-space diffusion model (pdlib.diffusion.dm)
 ####################################################################################################
 
 
 def _dm_policy_set(args: argparse.Namespace, profile: str):
     """The Policy-set to train on: a built set (its train split; several joined by commas), a
     file written by PolicySet.save_npz, or the SYNTHETIC set."""
-    from pdlib import policyset
+    from pdlib.policyset import dataset as policyset
 
     if args.data.endswith(".npz"):
         return policyset.load_npz(args.data)
@@ -130,9 +131,9 @@ def _dm_policy_set(args: argparse.Namespace, profile: str):
 def _cmd_dm_train(args: argparse.Namespace) -> int:
     import torch
 
-    from pdlib import dm
+    from pdlib.diffusion import dm
     from pdlib.config import get_profile
-    from pdlib.diffusion import DiffusionConfig
+    from pdlib.diffusion.ddpm import DiffusionConfig
 
     profile = get_profile(args.profile)
     if args.threads:
@@ -155,7 +156,7 @@ def _cmd_dm_sample(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
-    from pdlib import dm, memorisation
+    from pdlib.diffusion import dm, memorisation
     from pdlib.config import get_profile
 
     if args.threads:
@@ -188,7 +189,7 @@ def _cmd_dm_sample(args: argparse.Namespace) -> int:
 
 def _dm_sample_policy(args: argparse.Namespace) -> int:
     """``pdlib dm sample MODEL --morph BODY [--terrain S,D] --out FILE.policy``: one runnable policy file."""
-    from pdlib import generate
+    from pdlib.diffusion import generate
 
     if args.morph is None:
         raise ValueError("--terrain and --method make a policy file for a body: give --morph too (e.g. --morph A+3D)")
@@ -260,8 +261,8 @@ def _bench_sample(args: argparse.Namespace) -> dict:
 
     import torch
 
-    from pdlib.diffusion import GaussianDiffusion
-    from pdlib.dit import build_dit
+    from pdlib.diffusion.ddpm import GaussianDiffusion
+    from pdlib.diffusion.dit import build_dit
 
     n, steps, cond_dim = 64, 50, 10
     # One thread: at batch 64 the matmuls are small, and on a shared 2-core machine two threads
@@ -285,14 +286,15 @@ def _bench_sample(args: argparse.Namespace) -> dict:
 BENCH_TARGETS["sample"] = _bench_sample
 
 ####################################################################################################
-# train / eval: imitation policies (pdlib.ppo, pdlib.evaluate)
+# train / eval: imitation policies (pdlib.rl.ppo, pdlib.evaluation.evaluate)
 ####################################################################################################
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from pdlib import evaluate, policy
+    from pdlib.evaluation import evaluate
+    from pdlib.rl import policy
 
     pol = policy.load(policy.resolve(args.file))
     over = {}
@@ -324,7 +326,7 @@ def _add_eval(sub) -> None:
 
 
 def _cmd_curve(args: argparse.Namespace) -> int:
-    from pdlib import evaluate
+    from pdlib.evaluation import evaluate
     from pdlib.config import atomic_path
 
     rows = evaluate.snapshot_curve(args.run, n=args.rollouts, seconds=args.seconds, seed=args.seed)
@@ -353,14 +355,14 @@ def _add_curve(sub) -> None:
 
 
 ####################################################################################################
-# policy: check and upgrade policy files (pdlib.policy)
+# policy: check and upgrade policy files (pdlib.rl.policy)
 ####################################################################################################
 
 
 def _cmd_policy(args: argparse.Namespace) -> int:
     import warnings
 
-    from pdlib import policy
+    from pdlib.rl import policy
 
     for f in args.files:
         path = policy.resolve(f)
@@ -393,12 +395,12 @@ def _add_policy(sub) -> None:
 
 
 ####################################################################################################
-# export: policies as ONNX models (pdlib.export)
+# export: policies as ONNX models (pdlib.rl.export)
 ####################################################################################################
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from pdlib import export, policy
+    from pdlib.rl import export, policy
 
     path = policy.resolve(args.file)
     out = export.export_file(path, args.onnx)
@@ -423,12 +425,12 @@ def _add_export(sub) -> None:
 
 
 ####################################################################################################
-# set: build Policy-sets from a spec (pdlib.sets)
+# set: build Policy-sets from a spec (pdlib.policyset.builder)
 ####################################################################################################
 
 
 def _cmd_set(args: argparse.Namespace) -> int:
-    from pdlib import sets
+    from pdlib.policyset import builder as sets
 
     spec = sets.load_spec(args.spec)
     if args.set_command == "build":

@@ -1,9 +1,9 @@
 import numpy as np
 import torch
 
-from pdlib import ppo
-from pdlib.amp import AMP, AMPConfig
-from pdlib.env import EnvConfig, ImitationEnv
+from pdlib.rl import ppo
+from pdlib.rl.amp import AMP, AMPConfig
+from pdlib.sim.env import EnvConfig, ImitationEnv
 
 
 def test_discriminator_learns_reference_from_noise():

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from pdlib import character as C
+from pdlib.body import character as C
 
 
 def random_morphology(rng) -> C.Morphology:

@@ -28,8 +28,8 @@ def test_reproduce_unknown_figure(capsys):
 def test_curve_cli_evaluates_snapshots_into_a_curves_file(tmp_path, capsys):
     import json
 
-    from pdlib import ppo
-    from pdlib.env import EnvConfig
+    from pdlib.rl import ppo
+    from pdlib.sim.env import EnvConfig
 
     cfg = ppo.PPOConfig(samples=3 * 8 * 16, num_envs=8, horizon=16, epochs=1, minibatch=64, snapshot_every_s=1e-9)
     ppo.train(EnvConfig(motion="tpose", episode_seconds=1.0), cfg, tmp_path / "run", progress=False)
@@ -73,8 +73,8 @@ def test_bench_train_breakdown_sums_to_the_total(capsys):
 
 def test_train_defaults_are_the_config_dataclasses_defaults():
     """One source for every default: the CLI reads them from EnvConfig and PPOConfig."""
-    from pdlib.env import EnvConfig
-    from pdlib.ppo import PPOConfig
+    from pdlib.sim.env import EnvConfig
+    from pdlib.rl.ppo import PPOConfig
 
     a = cli.build_parser().parse_args(["train", "--out", "x"])
     e, p = EnvConfig(), PPOConfig()
@@ -86,7 +86,7 @@ def test_train_defaults_are_the_config_dataclasses_defaults():
 
 
 def test_reproduce_quick_makes_every_registered_figure_and_the_gallery(figdir):
-    from pdlib import reproduce
+    from pdlib.figures import reproduce
 
     made = reproduce.run("quick")
     names = {p.name for p in made}

@@ -47,7 +47,7 @@ def test_corrupt_checkpoint_is_a_clear_error(tmp_path, capsys):
     capsys.readouterr()
     assert cli.main(["dm", "sample", "--out", str(out), "--n", "2", "--ddim-steps", "2"]) == 2
     assert "corrupt or truncated" in capsys.readouterr().err
-    from pdlib.dm import PolicyDiffusion
+    from pdlib.diffusion.dm import PolicyDiffusion
 
     with pytest.raises(ValueError, match="corrupt or truncated"):
         PolicyDiffusion.load(ck)
@@ -64,12 +64,12 @@ def test_missing_inputs_are_clear_errors(tmp_path, capsys):
 
 
 def test_bench_sample_prints_one_json_line(monkeypatch, capsys):
-    import pdlib.dit
+    import pdlib.diffusion.dit
 
     assert "sample" in cli.BENCH_TARGETS
-    real = pdlib.dit.build_dit
+    real = pdlib.diffusion.dit.build_dit
     small_layout = [("w", (8, 4)), ("b", (8,))]
-    monkeypatch.setattr(pdlib.dit, "build_dit", lambda size, cond_dim: real("tiny", small_layout, cond_dim))
+    monkeypatch.setattr(pdlib.diffusion.dit, "build_dit", lambda size, cond_dim: real("tiny", small_layout, cond_dim))
     assert cli.main(["bench", "sample", "--json"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     res = json.loads(lines[-1])

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 import torch
 
-from pdlib import policy as P
-from pdlib import ppo
-from pdlib.diffusion import DiffusionConfig, GaussianDiffusion
-from pdlib.env import EnvConfig, ImitationEnv, observe
+from pdlib.rl import policy as P
+from pdlib.rl import ppo
+from pdlib.diffusion.ddpm import DiffusionConfig, GaussianDiffusion
+from pdlib.sim.env import EnvConfig, ImitationEnv, observe
 
 torch.set_num_threads(1)
 
@@ -206,7 +206,7 @@ def test_each_reward_kernel_on_a_state_with_a_known_error(walk3):
     """On the reference the reward is 1; one known error in one term gives that term's kernel:
     pose 0.65 mean_j exp(-2 |e_j|), velocity 0.1 mean_j exp(-0.1 e_j^2), end effectors
     0.15 mean_e exp(-5 |e_e|), root 0.1 exp(-10 |e_p|^2 - 5 e_rot^2)."""
-    from pdlib import character as C
+    from pdlib.body import character as C
 
     env = walk3
     idx = env.start_idx + 5
@@ -363,7 +363,7 @@ def test_the_loss_shows_the_network_the_clean_condition_and_the_noised_theta():
 
 
 def test_the_ema_step_is_decay_times_ema_plus_one_minus_decay_times_model():
-    from pdlib.dm import _ema_update
+    from pdlib.diffusion.dm import _ema_update
 
     model, ema = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
     with torch.no_grad():
@@ -379,8 +379,8 @@ def test_the_ema_step_is_decay_times_ema_plus_one_minus_decay_times_model():
 
 def test_dm_train_keeps_the_ema_with_its_warm_up():
     """After one optimiser step the EMA is d * init + (1 - d) * model, d = min(decay, 2 / 11)."""
-    from pdlib.dm import PolicyDiffusion, TrainConfig, train
-    from pdlib.policyset import synthetic_policy_set
+    from pdlib.diffusion.dm import PolicyDiffusion, TrainConfig, train
+    from pdlib.policyset.dataset import synthetic_policy_set
 
     ps = synthetic_policy_set(4, seed=0, layout=SMALL_LAYOUT)
     cfg = TrainConfig(size="tiny", steps=1, batch_size=4, val_fraction=0.0, ema_decay=0.999, val_every=10**6,
@@ -396,7 +396,7 @@ def test_dm_train_keeps_the_ema_with_its_warm_up():
 
 
 def test_the_step_size_warms_up_linearly_then_decays_on_a_cosine():
-    from pdlib.dm import TrainConfig, _lr_at
+    from pdlib.diffusion.dm import TrainConfig, _lr_at
 
     cfg = TrainConfig(lr=1e-3, lr_warmup=10, steps=110, lr_final_frac=0.1)
     assert _lr_at(cfg, 0) == pytest.approx(1e-4) and _lr_at(cfg, 4) == pytest.approx(5e-4)
@@ -412,7 +412,7 @@ def test_the_step_size_warms_up_linearly_then_decays_on_a_cosine():
 
 
 def test_timestep_encoding_is_the_sinusoidal_closed_form():
-    from pdlib.dit import timestep_encoding
+    from pdlib.diffusion.dit import timestep_encoding
 
     t = torch.tensor([0, 1, 17, 299])
     enc = timestep_encoding(t, 8)
@@ -433,8 +433,8 @@ def test_a_depth_0_dit_decodes_each_layer_token_from_itself(chunk):
     """No blocks: layer token i is encoded, normalised (ln_in), given its position embedding,
     normalised again (ln_f) and decoded by its own decoder; the condition and timestep tokens,
     which sit before it in the sequence, are never decoded."""
-    from pdlib.dit import build_dit
-    from pdlib.tokens import LayerTokenizer
+    from pdlib.diffusion.dit import build_dit
+    from pdlib.diffusion.tokens import LayerTokenizer
 
     torch.manual_seed(0)
     c = 3
@@ -463,7 +463,7 @@ def test_a_depth_0_dit_decodes_each_layer_token_from_itself(chunk):
 def test_a_transformer_block_is_pre_layernorm_gpt2_computed_by_hand():
     """x + attn(ln1 x), then + mlp(ln2 x); attention: qkv = [q | k | v] of heads in order,
     softmax(q k^T / sqrt(d_head)) v per head, heads concatenated, then the output projection."""
-    from pdlib.dit import Block
+    from pdlib.diffusion.dit import Block
 
     torch.manual_seed(0)
     w, heads, dh = 16, 4, 4

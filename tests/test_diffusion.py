@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from pdlib.diffusion import DiffusionConfig, GaussianDiffusion
-from pdlib.dit import build_dit
+from pdlib.diffusion.ddpm import DiffusionConfig, GaussianDiffusion
+from pdlib.diffusion.dit import build_dit
 
 torch.set_num_threads(1)  # small matmuls; more threads only oversubscribe a shared CPU
 
@@ -163,8 +163,8 @@ def test_tiny_model_overfits_four_policies():
     A small layout keeps CI fast; the same check on the full 33,724-number compact layout is a
     measured figure (see notebook 03 and the report).
     """
-    from pdlib.dm import TrainConfig, relative_l2, train
-    from pdlib.policyset import synthetic_policy_set
+    from pdlib.diffusion.dm import TrainConfig, relative_l2, train
+    from pdlib.policyset.dataset import synthetic_policy_set
 
     ps = synthetic_policy_set(4, seed=0, layout=SMALL_LAYOUT)
     assert len({tuple(c) for c in ps.cond.tolist()}) == 4

@@ -3,8 +3,9 @@
 import pytest
 import torch
 
-from pdlib.dit import SIZES, DiT, TokenDecoder, TokenEncoder, build_dit, dit_config, param_count
-from pdlib.tokens import LayerTokenizer, actor_layout, layout_size
+from pdlib.diffusion.dit import SIZES, DiT, TokenDecoder, TokenEncoder, build_dit, dit_config, param_count
+from pdlib.diffusion.tokens import LayerTokenizer
+from pdlib.rl.policy import actor_layout, layout_size
 
 COMPACT_LAYOUT = actor_layout()  # the compact actor at the 225 inputs of the shipped tracking policies
 BASELINE_LAYOUT = actor_layout(223, "big")

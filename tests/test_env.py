@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
-from pdlib import character as C
-from pdlib.env import OBS_DIM, EnvConfig, ImitationEnv, observe, quat_to_mat
+from pdlib.body import character as C
+from pdlib.body.rotations import quat_to_mat
+from pdlib.sim.env import OBS_DIM, EnvConfig, ImitationEnv, observe
 
 
 @pytest.fixture(scope="module")
@@ -130,7 +131,7 @@ def test_winding_reference_starts_near_the_mean_pose_and_rewards_wrap():
     clips are re-fitted not to, see test_motion): its mean pose is a circular mean, start states
     lie within half a turn of it, and the pose reward does not change when a hinge is turned by
     2 pi (the same configuration)."""
-    from pdlib.env import mean_pose, wrap_angle
+    from pdlib.sim.env import mean_pose, wrap_angle
 
     assert np.allclose(wrap_angle([np.pi, -np.pi, 3 * np.pi + 0.1, 0.2]), [-np.pi, -np.pi, -np.pi + 0.1, 0.2])
     walk = ImitationEnv(EnvConfig(motion="walk", num_envs=2, nthread=1))
@@ -184,7 +185,7 @@ def test_tracking_terminations(field, flag):
 def test_trunk_drop_ends_episodes_whose_trunk_sinks_below_the_reference():
     """max_trunk_drop flags exactly the characters whose root, chest or neck is more than the limit
     below the reference's (flat ground: heights are world z); loose limits and None never fire."""
-    from pdlib.env import TRUNK_BODIES
+    from pdlib.sim.env import TRUNK_BODIES
 
     def run(limit, n=10):
         env = ImitationEnv(EnvConfig(motion="cartwheel", num_envs=8, nthread=1, max_trunk_drop=limit))
@@ -213,7 +214,7 @@ def test_trunk_drop_ends_episodes_whose_trunk_sinks_below_the_reference():
 def test_rotation_pose_reward_ignores_how_a_ball_joint_splits_over_its_hinges():
     """At gimbal lock (xzy with z = -pi/2) x and y turn about the same axis: (x + d, z, y - d)
     is the same shoulder rotation. The 'rotation' pose term sees no error; the hinge term does."""
-    from pdlib.env import _joint_layout, joint_rotation_errors
+    from pdlib.sim.env import _joint_layout, joint_rotation_errors
 
     layout = _joint_layout()
     assert len(layout) == 12 and sum(len(ids) for ids, _ in layout) == 28
@@ -276,8 +277,8 @@ def test_reference_observations_go_through_the_simulator_observation():
     """AMP's 'real' data: the reference state observed exactly as the sensors observe a character."""
     import mujoco
 
-    from pdlib import character as C
-    from pdlib.env import _sensor_xml, build_reference, load_reference_clip, observe
+    from pdlib.body import character as C
+    from pdlib.sim.env import _sensor_xml, build_reference, load_reference_clip, observe
 
     morph = C.get_morphology("D")
     ref = build_reference(load_reference_clip("run", morph), morph, 30)

@@ -3,10 +3,12 @@ import json
 import numpy as np
 import pytest
 
-from pdlib import character as C
-from pdlib import cli, evaluate, ppo
-from pdlib import policy as P
-from pdlib.env import EnvConfig, ImitationEnv
+from pdlib.body import character as C
+from pdlib import cli
+from pdlib.evaluation import evaluate
+from pdlib.rl import ppo
+from pdlib.rl import policy as P
+from pdlib.sim.env import EnvConfig, ImitationEnv
 
 
 def test_shipped_tpose_holds_and_fails_on_walk():
@@ -106,7 +108,7 @@ def test_diverged_simulation_counts_as_a_fall():
 
 
 def test_fall_rate_metric():
-    from pdlib import metrics
+    from pdlib.evaluation import metrics
 
     r = evaluate.fall_rate("base/tpose", n=4, seconds=1.0)
     assert r["defined"] and r["n"] == 4 and 0 <= r["falls"] <= 4
@@ -119,8 +121,8 @@ def test_fall_rate_metric():
 def test_dtw_of_a_fallen_rollout_is_taken_over_the_span_it_survived():
     """One fall must not dominate: its DTW compares the frames it lived with the same frames of
     the reference (issue: a fall at 1.8 s scored 21.9 m against the whole 10-s reference)."""
-    from pdlib import metrics as Mx
-    from pdlib import motion as M
+    from pdlib.evaluation import metrics as Mx
+    from pdlib.body import motion as M
 
     pol = P.load(P.resolve("base/walk"))
     res = evaluate.rollouts(pol, n=6, seconds=3.0, seed=0, motion_metrics=True, morph="D")  # the naive baseline falls
@@ -140,7 +142,7 @@ def test_dtw_of_a_fallen_rollout_is_taken_over_the_span_it_survived():
 
 
 def test_the_rollout_loop_counts_character_steps_and_records_states():
-    from pdlib import rollout
+    from pdlib.sim import rollout
 
     pol = P.load(P.resolve("base/tpose"))
     r = rollout.run(pol, n=3, seconds=0.5, record=("state", "qpos"), keep_going=True, nthread=1)

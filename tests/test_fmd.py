@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from pdlib import fmd as F
-from pdlib import metrics as Mx
-from pdlib import motion
+from pdlib.evaluation import fmd as F
+from pdlib.evaluation import fmd_train as FT
+from pdlib.evaluation import metrics as Mx
+from pdlib.body import motion
 
 ####################################################################################################
 # The Fréchet distance
@@ -75,7 +76,7 @@ def test_windows_are_images_in_the_first_pose_frame():
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     path = tmp_path_factory.mktemp("fmd") / "encoder.pt"
-    enc = F.train_encoder(path, "quick", log=None)
+    enc = FT.train_encoder(path, "quick", log=None)
     return enc, path
 
 
@@ -97,8 +98,8 @@ def test_encoder_shapes_and_file_round_trip(tiny):
 
 def test_training_is_deterministic_for_a_seed(tiny):
     enc, _ = tiny
-    twin = F.train_encoder(None, "quick", log=None)
-    other = F.train_encoder(None, cfg=F.FMDConfig.for_profile("quick", seed=1), log=None)
+    twin = FT.train_encoder(None, "quick", log=None)
+    other = FT.train_encoder(None, cfg=F.FMDConfig.for_profile("quick", seed=1), log=None)
     a, b, c = (e.net.state_dict() for e in (enc, twin, other))
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert not all(torch.equal(a[k], c[k]) for k in a)
@@ -106,11 +107,11 @@ def test_training_is_deterministic_for_a_seed(tiny):
 
 
 def test_missing_or_corrupt_encoder_file_says_how_to_regenerate(tiny, tmp_path):
-    with pytest.raises(FileNotFoundError, match="python -m pdlib.fmd --train"):
+    with pytest.raises(FileNotFoundError, match="python -m pdlib.evaluation.fmd_train --train"):
         F.load_encoder(tmp_path / "nope.pt")
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a torch file")
-    with pytest.raises(ValueError, match="corrupt.*python -m pdlib.fmd --train"):
+    with pytest.raises(ValueError, match="corrupt.*python -m pdlib.evaluation.fmd_train --train"):
         F.load_encoder(bad)
     cut = tmp_path / "cut.pt"
     cut.write_bytes(tiny[1].read_bytes()[:2000])  # truncated

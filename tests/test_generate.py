@@ -1,9 +1,9 @@
-"""Generated policies as files (pdlib.generate, `pdlib dm sample --morph`), the two baselines
-(pdlib.baselines) and the ONNX export (pdlib.export, `pdlib export`).
+"""Generated policies as files (pdlib.diffusion.generate, `pdlib dm sample --morph`), the two baselines
+(pdlib.diffusion.baselines) and the ONNX export (pdlib.rl.export, `pdlib export`).
 
 The "real" set here is made without RL: the shipped walk policy with small perturbations, saved
 as policy files with a trained policy's metadata for bodies A..D (two of them on rough ground)
-and a manifest of the form pdlib.sets writes, so that policyset.load reads it like a built set.
+and a manifest of the form pdlib.policyset.builder writes, so that policyset.load reads it like a built set.
 """
 
 import dataclasses
@@ -13,11 +13,13 @@ import numpy as np
 import pytest
 import torch
 
-from pdlib import baselines as B
-from pdlib import character as C
-from pdlib import cli, dm, generate, policyset
-from pdlib import policy as P
-from pdlib.terrain import Terrain
+from pdlib.diffusion import baselines as B
+from pdlib.body import character as C
+from pdlib import cli
+from pdlib.diffusion import dm, generate
+from pdlib.policyset import dataset as policyset
+from pdlib.rl import policy as P
+from pdlib.body.terrain import Terrain
 
 torch.set_num_threads(1)  # small matmuls; more threads only oversubscribe a shared CPU
 
@@ -85,7 +87,7 @@ def test_dm_sample_writes_a_policy_that_eval_and_render_run(model_dir, tmp_path,
     assert cli.main(["eval", str(out), "--rollouts", "2", "--seconds", "0.5", "--json", "--no-motion-metrics",
                      "--morph", "height=1.75,thigh=0.28"]) == 0  # fmt: skip
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["rollouts"] == 2
-    from pdlib import render
+    from pdlib.sim import render
 
     sim, ref, _ = render.policy_rollout_qpos(pol, seconds=0.2)
     assert sim.shape[1] == ref.shape[1] and np.isfinite(sim).all()
@@ -195,7 +197,7 @@ def test_old_sample_mode_still_writes_samples_npz(model_dir, capsys):
 def test_onnx_actions_equal_torch(tmp_path, arch):
     pytest.importorskip("onnx")
     pytest.importorskip("onnxruntime")
-    from pdlib import export
+    from pdlib.rl import export
 
     torch.manual_seed(0)
     actor = P.make_actor(arch, 225)

@@ -1,4 +1,4 @@
-"""The Gymnasium interface (pdlib.gym_env): Gymnasium's and Stable-Baselines3's env checkers,
+"""The Gymnasium interface (pdlib.sim.gym_env): Gymnasium's and Stable-Baselines3's env checkers,
 spaces from the actuators, the vector env's same-step autoreset, and two RL loops nobody here
 wrote (SB3's PPO, a CleanRL-style PPO rollout) running on it unchanged."""
 
@@ -11,14 +11,14 @@ gymnasium = pytest.importorskip("gymnasium", minversion="1.0", reason="pip insta
 
 from gymnasium.vector import AutoresetMode, VectorEnv  # noqa: E402
 
-from pdlib.env import EnvConfig, ImitationEnv  # noqa: E402
-from pdlib.gym_env import ENV_ID, ImitationGymEnv, ImitationVecEnv  # noqa: E402
+from pdlib.sim.env import EnvConfig, ImitationEnv  # noqa: E402
+from pdlib.sim.gym_env import ENV_ID, ImitationGymEnv, ImitationVecEnv  # noqa: E402
 
 # warnings the checkers give by design: the observation is unbounded, and the action space is
 # the actuators' ctrlrange (+-6.2832 rad), not the [-1, 1] box they recommend
 EXPECTED = ("symmetric and normalized", "minimum value is -infinity", "maximum value is infinity",
             "different from the unwrapped version",  # check_env on gymnasium.make's wrappers
-            "skeleton fallback")  # pdlib.render without OpenGL  # fmt: skip
+            "skeleton fallback")  # pdlib.sim.render without OpenGL  # fmt: skip
 
 
 def _unexpected(record) -> list[str]:

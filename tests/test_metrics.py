@@ -3,8 +3,10 @@
 import numpy as np
 import pytest
 
-from pdlib import metrics as Mx
-from pdlib import motion
+from pdlib.body import rotations
+from pdlib.evaluation import evaluate as E
+from pdlib.evaluation import metrics as Mx
+from pdlib.body import motion
 
 
 def _brute_dtw(sim, ref):
@@ -93,7 +95,7 @@ def _yawed_start(qpos0, yaw, xy):
     start = qpos0.copy()
     start[:2] = xy
     qz = np.array([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
-    start[3:7] = motion._quat_mul(qz, qpos0[3:7])
+    start[3:7] = rotations.quat_mul(qz, qpos0[3:7])
     return start
 
 
@@ -101,17 +103,17 @@ def _yawed_start(qpos0, yaw, xy):
 def test_heading_from_the_cloud_matches_the_root_quaternion(name):
     clip = motion.load_clip(name)
     _, heading = Mx.root_frame(motion.point_cloud(clip))
-    want = Mx.heading_from_quat(clip.root_quat)
+    want = rotations.heading(clip.root_quat)
     assert np.allclose(np.angle(np.exp(1j * (heading - want))), 0.0, atol=1e-9)
 
 
 def test_align_reference_moves_the_start_and_is_rigid():
     q = motion.load_clip("walk").qpos
     start = _yawed_start(q[0], yaw=2.0, xy=(3.0, -1.5))
-    q[:, 3:7] = motion._quat_mul(np.array([np.cos(0.4), 0, 0, np.sin(0.4)]), q[:, 3:7])  # ref yawed by 0.8
+    q[:, 3:7] = rotations.quat_mul(np.array([np.cos(0.4), 0, 0, np.sin(0.4)]), q[:, 3:7])  # ref yawed by 0.8
     out = Mx.align_reference(q, start)
     assert np.allclose(out[0, :2], (3.0, -1.5)) and out[0, 2] == q[0, 2]
-    assert Mx.heading_from_quat(out[0, 3:7]) == pytest.approx(Mx.heading_from_quat(start[3:7]))
+    assert rotations.heading(out[0, 3:7]) == pytest.approx(rotations.heading(start[3:7]))
     assert np.array_equal(out[:, 7:], q[:, 7:])
     pc, pc_out = motion.point_cloud(q), motion.point_cloud(out)
     # rigid: distances inside each frame, heights and the DTW to itself are unchanged
@@ -127,21 +129,21 @@ def test_compare_policies_and_metric_boxes(figdir, rng):
     import matplotlib
 
     matplotlib.use("Agg")
-    from pdlib import plots
+    from pdlib.figures import plots
 
     t = np.arange(60) / 30.0
     ref = Mx.reference_point_cloud("walk", "A", t)  # (60, 120, 3)
     stand = np.repeat(ref[:1], 60, axis=0)  # a policy that stands still
     rollouts = {
-        "generated": Mx.as_rollouts([ref + 0.01 * rng.normal(size=ref.shape) for _ in range(4)], [0, 0, 0, 0]),
-        "rl": Mx.as_rollouts([ref + 0.02 * rng.normal(size=ref.shape) for _ in range(4)], [0, 1, 0, 0]),
-        "default": Mx.as_rollouts([stand] * 4, [1, 1, 1, 0]),
+        "generated": E.as_rollouts([ref + 0.01 * rng.normal(size=ref.shape) for _ in range(4)], [0, 0, 0, 0]),
+        "rl": E.as_rollouts([ref + 0.02 * rng.normal(size=ref.shape) for _ in range(4)], [0, 1, 0, 0]),
+        "default": E.as_rollouts([stand] * 4, [1, 1, 1, 0]),
     }
-    res = Mx.compare_policies(rollouts, ref)  # no encoder: DTW and falls only
+    res = E.compare_policies(rollouts, ref)  # no encoder: DTW and falls only
     assert set(res) == {"generated", "rl", "default"} and res["rl"]["dtw"].shape == (4,)
     assert res["default"]["dtw"].min() > 5 * res["rl"]["dtw"].max() > 5 * res["generated"]["dtw"].min()
-    assert Mx.summarise(res)["default"]["fall"] == 75.0
-    assert Mx.compare_policies(rollouts, ref, floor_motion=True)["default"]["fall"].sum() == 0
+    assert E.summarise(res)["default"]["fall"] == 75.0
+    assert E.compare_policies(rollouts, ref, floor_motion=True)["default"]["fall"].sum() == 0
     res["generated"]["fmd"] = rng.random(4)
     res["rl"]["fmd"] = np.r_[rng.random(3), np.nan]
     res["default"]["fmd"] = 5 + rng.random(4)

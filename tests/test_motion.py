@@ -4,8 +4,9 @@ import sys
 import numpy as np
 import pytest
 
-from pdlib import character as C
-from pdlib import motion as M
+from pdlib.body import rotations
+from pdlib.body import character as C
+from pdlib.body import motion as M
 
 # frame counts of the clips shipped in pybullet_data (DeepMimic)
 FRAMES = dict(backflip=29, cartwheel=164, crawl=177, dance_a=98, dance_b=153, getup_facedown=183,
@@ -38,7 +39,7 @@ def test_hinges_reproduce_the_ball_joints():
 
     hip, ankle, knee_angle = local(16), local(21), frames[:, 20]
     knee = np.stack([np.cos(knee_angle / 2), 0 * knee_angle, -np.sin(knee_angle / 2), 0 * knee_angle], 1)
-    expect = M._quat_mul(M._quat_mul(M._quat_mul(clip.root_quat, hip), knee), ankle)
+    expect = rotations.quat_mul(rotations.quat_mul(rotations.quat_mul(clip.root_quat, hip), knee), ankle)
     _, xquat = M.forward_kinematics(clip.qpos)
     got = xquat[:, C.BODY_NAMES.index("right_ankle")]
     assert np.abs(np.abs(np.sum(expect * got, axis=1)) - 1).max() < 1e-9

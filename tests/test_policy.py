@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from pdlib import policy as P
+from pdlib.rl import policy as P
 
 
 def test_sizes_match_the_paper():

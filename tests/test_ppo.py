@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from pdlib import policy as P
-from pdlib import ppo
-from pdlib.env import EnvConfig
+from pdlib.rl import policy as P
+from pdlib.rl import ppo
+from pdlib.sim.env import EnvConfig
 
 
 def gae_reference(rew, value, next_value, done, gamma, lam):
@@ -69,7 +69,7 @@ def test_decoupled_cnp_step_is_the_penalty_gradient_times_each_groups_lr():
 
 
 def test_recentre_output_moves_only_the_output_bias_to_the_mean_pose():
-    from pdlib.env import ImitationEnv
+    from pdlib.sim.env import ImitationEnv
 
     env = ImitationEnv(EnvConfig(motion="walk", num_envs=8, nthread=1))
     actor = P.CompactActor(env.obs_dim)
@@ -119,7 +119,7 @@ def test_two_iteration_smoke(tmp_path):
     assert pol2.meta["cnp"] == "tpose" and pol2.meta["cnp_lambda"] == 0.02
     assert pol2.meta["fall_height"] == 0.25 and pol2.meta["max_root_drift"] == 0.75 and pol2.meta["max_pose_error"] == 0.4
     assert pol2.meta["max_trunk_drop"] == 0.4
-    from pdlib.evaluate import env_config_for
+    from pdlib.evaluation.evaluate import env_config_for
 
     ev = env_config_for(pol2)  # evaluation keeps one definition of a fall for every policy
     assert ev.fall_height == 0.5 and ev.max_root_drift is None and ev.max_pose_error is None and ev.max_trunk_drop is None

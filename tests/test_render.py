@@ -2,9 +2,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from pdlib import character as C
-from pdlib import motion as M
-from pdlib import render as R
+from pdlib.body import character as C
+from pdlib.body import motion as M
+from pdlib.sim import render as R
 
 
 def test_video_has_expected_frames(tmp_path):

@@ -10,8 +10,8 @@ import time
 import numpy as np
 import pytest
 
-from pdlib import policy as P
-from pdlib import sets
+from pdlib.rl import policy as P
+from pdlib.policyset import builder as sets
 from pdlib.cli import main
 
 TINY = """
@@ -159,8 +159,8 @@ def test_ray_runner_gives_the_local_runners_policy(tmp_path):
 
 
 def test_load_gives_the_files_weights_and_their_bodies(tmp_path):
-    from pdlib import character as C
-    from pdlib import policyset
+    from pdlib.body import character as C
+    from pdlib.policyset import dataset as policyset
 
     spec = tiny_spec(tmp_path)
     assert build(tmp_path, spec) == 0

@@ -2,8 +2,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from pdlib import character as C
-from pdlib.terrain import Terrain, max_deviation
+from pdlib.body import character as C
+from pdlib.body.terrain import Terrain, max_deviation
 
 
 def test_max_deviation_is_linear_in_scale():

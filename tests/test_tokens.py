@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from pdlib.conditions import PCACondition, ScalarCondition, OneHotCondition, condition_from_state
-from pdlib.policyset import PolicySet, load_npz, synthetic_policy_set
-from pdlib.tokens import LayerTokenizer, MinMaxNormalizer, actor_layout, layout_size
+from pdlib.diffusion.conditions import PCACondition, ScalarCondition, OneHotCondition, condition_from_state
+from pdlib.policyset.dataset import PolicySet, load_npz, synthetic_policy_set
+from pdlib.diffusion.tokens import LayerTokenizer, MinMaxNormalizer
+from pdlib.rl.policy import actor_layout, layout_size
 
 COMPACT_LAYOUT = actor_layout()  # the compact actor at the 225 inputs of the shipped tracking policies
 BASELINE_LAYOUT = actor_layout(223, "big")
@@ -30,7 +31,7 @@ def test_compact_layout_matches_the_actor():
     assert layout_size(COMPACT_LAYOUT) == 33_980 and layout_size(actor_layout(223)) == 33_724  # paper: 223 inputs
     tok = LayerTokenizer(COMPACT_LAYOUT)
     assert tok.num_tokens == 6 and tok.token_sizes == [28_800, 128, 4_096, 32, 896, 28]
-    from pdlib.policy import CompactActor
+    from pdlib.rl.policy import CompactActor
 
     assert [(n, s) for n, s in CompactActor(225).layout()] == COMPACT_LAYOUT  # derived from the real network
 

@@ -41,7 +41,11 @@ import matplotlib.pyplot as plt
 import torch
 
 import pdlib
-from pdlib import character, env as E, policy as P, ppo, evaluate, render, plots
+from pdlib.body import character
+from pdlib.sim import env as E, render
+from pdlib.rl import policy as P, ppo
+from pdlib.evaluation import evaluate
+from pdlib.figures import plots
 from pdlib.config import data_dir
 
 torch.manual_seed(0)
@@ -53,7 +57,7 @@ PROFILE = os.environ.get("PDLIB_PROFILE", "full")
 md(r"""
 ## 1. The environment: what the policy observes and does
 
-`pdlib.env.ImitationEnv` simulates N characters at once. Every 1/30 s the policy sends 28 PD
+`pdlib.sim.env.ImitationEnv` simulates N characters at once. Every 1/30 s the policy sends 28 PD
 targets (radians, one per hinge); MuJoCo then takes 5 physics steps of 1/150 s, all characters
 together, in C, on every core. The observation is measured in the root's *heading frame* (turned
 about the vertical so the character faces +x), so it does not change when the character walks
@@ -90,7 +94,7 @@ print(f"reduction: {100 * P.reduction(small, big):.1f} %  (paper: 'by 95 % or mo
 md(r"""
 ## 3. A short training run (PPO + CNP)
 
-`pdlib.ppo.train` is one readable loop (Spinning Up style): roll out `horizon` steps of every
+`pdlib.rl.ppo.train` is one readable loop (Spinning Up style): roll out `horizon` steps of every
 character, compute GAE advantages, take clipped-PPO steps on the actor with the CNP penalty and
 regression steps on a separate critic, log, checkpoint atomically. Here we fine-tune the shipped
 T-pose CNP on the walk for a tiny budget — enough to see the machinery, not a walk.
@@ -138,7 +142,7 @@ instead and says so.)
 """)
 code(r"""
 from ipywidgets import Dropdown, IntSlider
-from pdlib.widgets import interact_view
+from pdlib.figures.widgets import interact_view
 
 seconds = 1.0 if PROFILE == "quick" else 4.0
 names = [f.stem for f in sorted(base.glob("*.policy"))]
@@ -162,11 +166,11 @@ the same clip with the same reward, from scratch, for the same wall time on the 
     pdlib train --motion walk --cnp none --max-minutes 25 --snapshot-minutes 5 --out runs/walk_scratch --name walk_scratch
     pdlib train --motion walk --cnp none --arch big --max-minutes 25 --snapshot-minutes 5 --out runs/walk_big --name walk_big
 
-`pdlib.reproduce.fig04_compact_vs_big` films both from the same start frame beside the reference
+`pdlib.figures.reproduce.fig04_compact_vs_big` films both from the same start frame beside the reference
 and plots their quality against wall time (64 rollouts per snapshot, `pdlib curve`).
 """)
 code(r"""
-from pdlib import reproduce
+from pdlib.figures import reproduce
 
 paths = reproduce.fig04_compact_vs_big(PROFILE)
 print("wrote", *paths, sep="\n  ")

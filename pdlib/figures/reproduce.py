@@ -1,0 +1,418 @@
+"""``pdlib reproduce``: regenerate the figures in ``figures/`` from code.
+
+Each entry of :data:`FIGURES` is a function ``(profile) -> list[Path]``. The ``quick`` profile
+runs the same code with smaller budgets (shorter videos); the ``full`` profile makes what is
+committed in ``figures/``. Set ``PDLIB_FIGURES`` to write elsewhere.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from pdlib.config import figures_dir, get_profile
+
+####################################################################################################
+# Fig. 9: the ten characters
+####################################################################################################
+
+
+def morphology_panels(morphs: dict, height: int = 420, width: int = 220, azimuth: float = 150.0) -> dict:
+    """``{key: image (H, W, 3)}``: each character in its zero pose, same camera, same scale."""
+    import mujoco
+
+    from pdlib.body import character
+    from pdlib.sim import render
+
+    out = {}
+    for key, morph in morphs.items():
+        model = character.load_model(morph)
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        r = render.make_renderer(model, height, width)
+        cam = render.free_camera(lookat=(0.0, 0.0, 1.0), distance=3.6, azimuth=azimuth, elevation=-4.0)
+        out[key] = r.render(data, cam)
+        r.close()
+    return out
+
+
+def fig09_morphologies(profile: str) -> list[Path]:
+    """Paper Fig. 9: the default humanoid (A) and nine caricatures (B-J), side by side."""
+    import matplotlib.pyplot as plt
+
+    from pdlib.body import character
+    from pdlib.figures import plots
+
+    panels = morphology_panels(character.PRESETS)
+    fig, axes = plt.subplots(1, len(panels), figsize=(2.0 * len(panels), 4.4))
+    for ax, (key, img) in zip(axes, panels.items()):
+        m = character.PRESETS[key]
+        ax.imshow(img)
+        ax.set_title(f"{key}: {character.PRESET_NOTES[key]}\n{m.height:.2f} m, {character.total_mass(m):.0f} kg",
+                     fontsize=9)  # fmt: skip
+        ax.axis("off")
+    fig.suptitle("The default humanoid (A) and nine caricatures (B-J) -- cf. paper Fig. 9", fontsize=11)
+    path = plots.save_figure(fig, "fig09_morphologies")
+    plt.close(fig)
+    return [path]
+
+
+####################################################################################################
+# Kinematic replays of clips on several characters
+####################################################################################################
+
+VIDEO_MORPHS = ("A", "B", "D")  # the reference, big head, long legs
+
+
+def clip_video(clip_name: str, morphs=VIDEO_MORPHS, seconds: float = 4.0, fps: float = 30.0) -> np.ndarray:
+    """Frames of ``clip_name`` retargeted to each of ``morphs`` and replayed, side by side."""
+    from pdlib.body import character, motion
+    from pdlib.sim import render
+
+    clip = motion.load_clip(clip_name)
+    times = np.arange(0.0, seconds, 1.0 / fps)
+    videos, labels = [], []
+    for key in morphs:
+        morph = character.get_morphology(key)
+        qpos = motion.retarget(clip, morph).sample(times)
+        videos.append(render.render_qpos(character.load_model(morph), qpos))
+        labels.append(f"{clip_name} on {key} ({character.PRESET_NOTES.get(key, '')})")
+    return render.side_by_side(*videos, labels=labels)
+
+
+def clip_videos(profile: str) -> list[Path]:
+    """``figures/clip_<name>.mp4``: walk and dance_a on A and two caricatures (kinematic)."""
+    from pdlib.sim import render
+
+    seconds = 4.0 if profile == "full" else 1.0
+    paths = []
+    for name in ("walk", "dance_a"):
+        frames = clip_video(name, seconds=seconds)
+        paths.append(render.write_video(figures_dir() / f"clip_{name}.mp4", frames, fps=30))
+    return paths
+
+
+def policy_videos(profile: str) -> list[Path]:
+    """``figures/walk_policies_A_D.mp4``: the walk on A (``base/walk``, from the T-pose CNP), its
+    fine-tune to D (CNP = that walk), and the walk-on-A policy run unchanged on D (the naive
+    baseline of paper Fig. 10)."""
+    from pdlib.body import character
+    from pdlib.sim import render
+    from pdlib.rl import policy as P
+
+    seconds = 4.0 if profile == "full" else 1.0
+    walk, walk_d = P.load(P.resolve("base/walk")), P.load(P.resolve("base/walk_D"))
+    runs = [(walk, "A", "walk on A (policy)"), (walk_d, "D", "D: fine-tuned, CNP = walk on A"),
+            (walk, "D", "D: the walk-on-A policy as is")]  # fmt: skip
+    videos, labels = [], []
+    for pol, morph, text in runs:
+        sim, _, fell = render.policy_rollout_qpos(pol, seconds, seed=0, morph=morph)
+        videos.append(render.render_qpos(character.load_model(morph), sim))
+        labels.append(text + (" - fell" if fell else ""))
+    frames = render.side_by_side(*videos, labels=labels)
+    return [render.write_video(figures_dir() / "walk_policies_A_D.mp4", frames, fps=30)]
+
+
+####################################################################################################
+# Training: quality against wall time, and Fig. 4 (compact vs big)
+####################################################################################################
+
+CURVES_FILE = "walk.curves.json"
+"""curves of the walk runs, ``{label: rows of pdlib.evaluation.evaluate.snapshot_curve}``, made by
+``pdlib curve runs/<run> --into pdlib/data/policies/base/walk.curves.json --label <label>``"""
+
+
+def load_curves(name: str = CURVES_FILE) -> dict:
+    import json
+
+    from pdlib.rl import policy as P
+
+    return json.loads((P.shipped_policies_dir() / "base" / name).read_text())
+
+
+def _curves_figure(curves_file: str, figure_name: str, title: str, target) -> list[Path]:
+    import matplotlib.pyplot as plt
+
+    from pdlib.figures import plots
+
+    fig = plots.quality_curve(load_curves(curves_file), title=title, target=target)
+    path = plots.save_figure(fig, figure_name)
+    plt.close(fig)
+    return [path]
+
+
+def training_curves(profile: str) -> list[Path]:
+    """``figures/walk_quality_vs_wall.png``: fall rate and tracking error of the walk runs'
+    snapshots (64 rollouts of 10 s each) against training wall time on the 2-core machine."""
+    return _curves_figure(CURVES_FILE, "walk_quality_vs_wall", "walk on A: quality against training wall time (2 cores)",
+                          target=(0.10, 0.10))  # fmt: skip
+
+
+HARD_CURVES_FILE = "hard_motions.curves.json"
+"""curves of the dance_a and cartwheel runs (the shipped files are their best attempts), made as ``CURVES_FILE``"""
+
+
+def hard_motion_curves(profile: str) -> list[Path]:
+    """``figures/dance_cartwheel_quality_vs_wall.png``: the dance_a and cartwheel runs from the
+    T-pose CNP, as the walk's curves (the cartwheel's early low fall rates come with 0.5 m of
+    error, a crouch on hands and feet; the shipped lineage ends it with ``max_trunk_drop``; see README)."""
+    return _curves_figure(HARD_CURVES_FILE, "dance_cartwheel_quality_vs_wall",
+                          "dance_a and cartwheel from the T-pose CNP: quality against wall time (2 cores)", target=None)
+
+
+def hard_motion_videos(profile: str) -> list[Path]:
+    """``figures/policy_<motion>.mp4``: the shipped dance_a and cartwheel policies (left) beside
+    their clips (right), from the same start frame, so that one sees how far from the clip they
+    are (the README's numbers: dance_a is the best attempt so far, the cartwheel imitates its clip)."""
+    from pdlib.sim import render
+    from pdlib.rl import policy as P
+
+    seconds = 5.0 if profile == "full" else 1.0
+    paths = []
+    for name in ("dance_a", "cartwheel"):
+        frames = render.policy_video(P.load(P.resolve(f"base/{name}")), seconds, seed=0)
+        paths.append(render.write_video(figures_dir() / f"policy_{name}.mp4", frames, fps=30))
+    return paths
+
+
+def _eval_line(pol) -> str:
+    ev = next(iter(pol.meta.get("metrics", {}).values()), None)
+    mins = pol.meta["wall_s"] / 60
+    txt = f"{pol.actor.num_params():,} numbers, {mins:.0f} min, {pol.meta['samples'] / 1e6:.1f}M samples"
+    if ev:
+        txt += f"\n{100 * ev['fall_rate']:.1f} % falls, {100 * ev['tracking_error']:.1f} cm error ({ev['rollouts']} rollouts)"
+    return txt
+
+
+def fig04_compact_vs_big(profile: str) -> list[Path]:
+    """Paper Fig. 4: the compact policy (128-32, ~34k numbers) and the big one (1024-512 with
+    input standardisation, ~770k) trained on the same clip (walk on A, tracking reward, from
+    scratch), filmed from the same start frame: ``figures/fig04_compact_vs_big.png`` (a film
+    strip and the quality curves) and ``figures/fig04_compact_vs_big.mp4``."""
+    import matplotlib.pyplot as plt
+
+    from pdlib.body import character
+    from pdlib.figures import plots
+    from pdlib.sim import render
+    from pdlib.rl import policy as P
+
+    seconds = 4.0 if profile == "full" else 1.0
+    model = character.load_model("A")
+    pols = {"compact": P.load(P.resolve("base/walk_scratch")), "big": P.load(P.resolve("base/walk_big"))}
+    videos, labels = [], []
+    for key, pol in pols.items():  # the same seed: the same start frame, so the same reference
+        sim, ref, fell = render.policy_rollout_qpos(pol, seconds, seed=0)
+        videos.append(render.render_qpos(model, sim))
+        labels.append(f"{key}: {pol.actor.num_params():,} numbers" + (" - fell" if fell else ""))
+    n = min(len(v) for v in videos)
+    videos = [render.render_qpos(model, ref[:n])] + [v[:n] for v in videos]
+    labels = ["reference (kinematic)"] + labels
+    paths = [render.write_video(figures_dir() / "fig04_compact_vs_big.mp4", render.side_by_side(*videos, labels=labels), fps=30)]
+
+    k = 5
+    idx = np.linspace(0, n - 1, k).astype(int)
+    H, W = videos[0].shape[1:3]
+    crop = (slice(int(0.12 * H), int(0.95 * H)), slice(int(0.28 * W), int(0.72 * W)))  # the tracked character
+    fig = plt.figure(figsize=(1.55 * k + 5.0, 7.4))
+    gs = fig.add_gridspec(3, k + 2, width_ratios=[1] * k + [0.5, 3.2], wspace=0.05, hspace=0.12)
+    rows = [("reference", None)] + list(pols.items())
+    for r, ((key, pol), vid) in enumerate(zip(rows, videos)):
+        for c, i in enumerate(idx):
+            ax = fig.add_subplot(gs[r, c])
+            ax.imshow(vid[i][crop])
+            ax.set_xticks([]), ax.set_yticks([])
+            if r == 0:
+                ax.set_title(f"t = {i / 30:.1f} s", fontsize=9)
+            if c == 0:
+                ax.set_ylabel(key if pol is None else f"{key} ({pol.actor.num_params():,})", fontsize=9)
+    caption = "   |   ".join(f"{key}: {_eval_line(pol)}".replace("\n", ", ") for key, pol in pols.items())
+    fig.text(0.5, 0.015, caption, ha="center", fontsize=8)
+    curves = load_curves()
+    ax_e = fig.add_subplot(gs[0:2, k + 1])
+    ax_f = fig.add_subplot(gs[2, k + 1])
+    for label, rows_ in curves.items():
+        if "from scratch" not in label or "AMP" in label:
+            continue
+        t = [x["wall_s"] / 60 for x in rows_]
+        ax_e.plot(t, [x["tracking_error"] for x in rows_], "o-", label=label)
+        ax_f.plot(t, [x["fall_rate"] for x in rows_], "o-", label=label)
+    ax_e.set_ylabel("tracking error (m)"), ax_f.set_ylabel("fall rate"), ax_f.set_xlabel("training wall time (min)")
+    ax_e.legend(fontsize=7)
+    red = P.reduction(pols["compact"].actor, pols["big"].actor)
+    fig.suptitle(f"Compact vs big policy on the walk clip, same start frame (cf. paper Fig. 4): {100 * red:.1f} % fewer numbers",
+                 fontsize=11)  # fmt: skip
+    paths.insert(0, plots.save_figure(fig, "fig04_compact_vs_big"))
+    plt.close(fig)
+    return paths
+
+
+####################################################################################################
+# Fig. 2: the pipeline, drawn from the real model's shapes
+####################################################################################################
+
+
+def fig02_pipeline(profile: str) -> list[Path]:
+    """Paper Fig. 2: the DiT's input tokens, blocks and per-layer decoders, drawn from the real
+    ``small`` model (the compact policy's layout, 10 body scalars); the same in both profiles."""
+    import matplotlib.pyplot as plt
+
+    from pdlib.figures import dm_figures, plots
+    from pdlib.diffusion.dit import build_dit
+
+    fig = dm_figures.draw_pipeline(build_dit("small", cond_dim=10))
+    path = plots.save_figure(fig, "fig02_pipeline")
+    plt.close(fig)
+    return [path]
+
+
+####################################################################################################
+# Registry and gallery
+####################################################################################################
+
+
+def _metrics(name: str) -> dict:
+    from pdlib.rl import policy as P
+
+    pol = P.load(P.resolve(name))
+    ev = pol.meta.get("metrics", {}).get("eval_256x10s_seed0", {})
+    return dict(ev, wall_min=pol.meta.get("wall_s", 0) / 60, samples_m=pol.meta.get("samples", 0) / 1e6)
+
+
+def _pct(x) -> str:
+    return "n/a" if x is None else f"{100 * x:.1f} %"
+
+
+def _measured_fig04() -> str:
+    a, b = _metrics("base/walk_scratch"), _metrics("base/walk_big")
+    return (f"compact (walk_scratch): {_pct(a.get('fall_rate'))} falls, {a.get('tracking_error', float('nan')):.3f} m "
+            f"after {a['wall_min']:.0f} min; big (walk_big): {_pct(b.get('fall_rate'))} falls, "
+            f"{b.get('tracking_error', float('nan')):.3f} m after {b['wall_min']:.0f} min (256 rollouts, stored in the files)")
+
+
+def _measured_walk() -> str:
+    w, d = _metrics("base/walk"), _metrics("base/walk_D")
+    return (f"base/walk: {_pct(w.get('fall_rate'))} falls, {w.get('tracking_error', float('nan')):.3f} m, "
+            f"{w['samples_m']:.1f}M samples in {w['wall_min']:.0f} min; base/walk_D: {_pct(d.get('fall_rate'))} falls "
+            "(trained from the previous base/walk, under the previous observations)")
+
+
+def _measured_hard() -> str:
+    a, c = _metrics("base/dance_a"), _metrics("base/cartwheel")
+    return (f"dance_a: {_pct(a.get('fall_rate'))} falls, {a.get('tracking_error', float('nan')):.2f} m (best attempt); "
+            f"cartwheel: {_pct(c.get('fall_rate'))} falls, {c.get('tracking_error', float('nan')):.2f} m "
+            "(both under the previous observations)")
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One entry of the figure registry: what makes it and what the gallery says about it."""
+
+    make: Callable[[str], list[Path]]
+    """``(profile) -> written paths``"""
+    paper: str
+    """the paper figure it recreates (``"Fig. 9"``), or ``""`` for our own"""
+    claim: str
+    """the paper's claim (or the figure's purpose) in one line"""
+    differs: str = ""
+    """what differs from the paper, and why"""
+    measured: Callable[[], str] | None = None
+    """a line of numbers read from the shipped files when the gallery is written"""
+
+
+FIGURES: dict[str, Figure] = {
+    "fig02": Figure(fig02_pipeline, "Fig. 2", "the DiT reads condition, timestep and layer tokens; per-token "
+                    "decoders return the denoised weights", "drawn from the real small model, not the paper's 1.5B one"),
+    "fig09": Figure(fig09_morphologies, "Fig. 9", "the default character and caricatures of it",
+                    "the paper does not publish its nine bodies: B-J are ours"),
+    "clip_videos": Figure(clip_videos, "", "the clips retargeted to other bodies, replayed kinematically"),
+    "fig06": Figure(lambda p: _metric_figures().fig06_dtw(p), "Fig. 6", "DTW on cube point clouds",
+                    "DeepMimic clips instead of LaFan1"),
+    "fig07": Figure(lambda p: _metric_figures().fig07_fmd(p), "Fig. 7", "FMD between motion windows",
+                    "our encoder is trained from scratch (no ImageNet weights here): FMD values are on its scale"),
+    "policy_videos": Figure(policy_videos, "Fig. 10 (naive baseline)", "a policy run unchanged on another body falls; "
+                            "a fine-tuned one does not", measured=_measured_walk),
+    "training_curves": Figure(training_curves, "", "quality of the walk runs against training wall time"),
+    "hard_motion_curves": Figure(hard_motion_curves, "", "dance_a and cartwheel against training wall time",
+                                 measured=_measured_hard),
+    "hard_motion_videos": Figure(hard_motion_videos, "", "the shipped dance_a and cartwheel beside their clips",
+                                 measured=_measured_hard),
+    "fig04": Figure(fig04_compact_vs_big, "Fig. 4", "a compact policy (95 % fewer numbers) imitates as well as AMP's",
+                    "tracking reward instead of AMP, 25 min on 2 cores", measured=_measured_fig04),
+}  # fmt: skip
+"""Every figure any notebook or ``pdlib reproduce`` makes: notebooks call these entries too."""
+
+
+def _metric_figures():
+    from pdlib.figures import metrics_figures
+
+    return metrics_figures
+
+
+def make(name: str, profile: str | None = None) -> list[Path]:
+    """Make one registered figure (what notebooks call); returns the paths written."""
+    if name not in FIGURES:
+        raise ValueError(f"unknown figure {name!r}: choose from {list(FIGURES)}")
+    return FIGURES[name].make(get_profile(profile))
+
+
+def write_gallery(made: dict[str, list[Path]] | None = None) -> Path:
+    """``figures/README.md``: per registered figure, its picture (or video link), the paper's
+    claim, what we measured (read from the shipped files now) and what differs."""
+    out = figures_dir()
+    lines = ["# Figure gallery", "",
+             "Made by `pdlib reproduce` (this file too). Per figure: the picture, the paper's claim, what we",
+             "measured (read from the shipped policy files when this page was written) and what differs.", ""]  # fmt: skip
+    for name, f in FIGURES.items():
+        files = sorted(p.name for p in (made or {}).get(name, [])) or sorted(
+            q.name for q in out.glob("*") if q.suffix in (".png", ".mp4") and _belongs(name, q.name))  # fmt: skip
+        title = f"{f.paper}: " if f.paper else ""
+        lines += [f"## {title}{f.claim}", "", f"`pdlib reproduce --only {name}`", ""]
+        for fn in files:
+            lines.append(f"![{fn}]({fn})" if fn.endswith(".png") else f"[{fn}]({fn}) (video)")
+        if files:
+            lines.append("")
+        if f.measured is not None:
+            try:
+                lines += [f"**Measured:** {f.measured()}", ""]
+            except (FileNotFoundError, KeyError, ValueError) as e:
+                lines += [f"**Measured:** not available ({e})", ""]
+        if f.differs:
+            lines += [f"**Differs from the paper:** {f.differs}", ""]
+    path = out / "README.md"
+    path.write_text("\n".join(lines).rstrip() + "\n")
+    return path
+
+
+_PREFIX = {"fig02": "fig02_", "fig09": "fig09_", "clip_videos": "clip_", "fig06": "fig06_", "fig07": "fig07_",
+           "policy_videos": "walk_policies_", "training_curves": "walk_quality", "hard_motion_curves": "dance_cartwheel",
+           "hard_motion_videos": "policy_", "fig04": "fig04_"}  # fmt: skip
+
+
+def _belongs(name: str, filename: str) -> bool:
+    return filename.startswith(_PREFIX.get(name, name))
+
+
+def run(profile: str | None = None, only: list[str] | None = None) -> list[Path]:
+    """Make the figures ``only`` (default: all) in ``profile``; print each path and its time;
+    then rewrite the gallery ``figures/README.md``."""
+    profile = get_profile(profile)
+    names = list(FIGURES) if not only else only
+    unknown = [n for n in names if n not in FIGURES]
+    if unknown:
+        raise ValueError(f"unknown figure(s) {unknown}: choose from {list(FIGURES)}")
+    made, by_name = [], {}
+    t_all = time.perf_counter()
+    for n in names:
+        t0 = time.perf_counter()
+        paths = FIGURES[n].make(profile)
+        for p in paths:
+            print(f"[{profile}] {n}: wrote {p} ({time.perf_counter() - t0:.1f} s)", flush=True)
+        made += paths
+        by_name[n] = paths
+    g = write_gallery(by_name if not only else None)
+    print(f"[{profile}] gallery: wrote {g}; {len(made)} files in {time.perf_counter() - t_all:.1f} s", flush=True)
+    return made
