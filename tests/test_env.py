@@ -291,3 +291,60 @@ def test_reference_observations_go_through_the_simulator_observation():
         b = d.sensordata.reshape(15, 13)[None]
         o = observe(b[..., 0:3], b[..., 3:7], b[..., 7:10], b[..., 10:13], np.zeros(1))[0]
         np.testing.assert_allclose(ref.obs[j], o, atol=1e-9)
+
+
+@pytest.mark.parametrize("heading", ["swing_twist", "x_axis"])
+def test_both_heading_frames_are_invariant_to_turning_about_z(rng, heading):
+    pos, quat = rng.normal(size=(3, 15, 3)), rng.normal(size=(3, 15, 4))
+    quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
+    lin, ang = rng.normal(size=(3, 15, 3)), rng.normal(size=(3, 15, 3))
+    from pdlib.body.rotations import quat_mul
+
+    qz = np.array([np.cos(0.35), 0, 0, np.sin(0.35)])
+    Rz = quat_to_mat(qz)
+    o1 = observe(pos, quat, lin, ang, np.zeros(3), heading)
+    o2 = observe(pos @ Rz.T, quat_mul(qz, quat), lin @ Rz.T, ang @ Rz.T, np.zeros(3), heading)
+    assert np.allclose(o1, o2, atol=1e-9)
+
+
+def test_the_swing_twist_frame_holds_still_where_the_x_axis_frame_spins():
+    """A body pitched 88 deg forward (its x axis nearly straight down, as in a crawl) tilting
+    sideways by +-2 deg: the swing-twist heading moves by about as much as the tilt (3.9 deg), the
+    x axis's yaw by 90 deg, and the observation with it."""
+    from pdlib.body.rotations import heading, quat_mul, x_axis_yaw
+
+    def about(axis, angle):
+        return np.r_[np.cos(angle / 2), np.sin(angle / 2) * np.asarray(axis, float)]
+
+    yaw = 0.3
+    qs = np.stack([quat_mul(quat_mul(about([0, 0, 1], yaw), about([1, 0, 0], np.radians(t))),
+                            about([0, 1, 0], np.radians(88))) for t in (-2.0, 2.0)])  # fmt: skip
+    wrap = lambda a: abs((a + np.pi) % (2 * np.pi) - np.pi)  # noqa: E731
+    assert wrap(heading(qs[0]) - heading(qs[1])) < np.radians(5)
+    assert wrap(x_axis_yaw(qs[0]) - x_axis_yaw(qs[1])) > np.radians(80)
+
+
+def test_policy_files_record_the_heading_frame_and_old_files_read_as_x_axis():
+    meta = EnvConfig(motion="walk").to_meta()
+    assert meta["heading"] == "swing_twist"  # the default of a new policy without a CNP
+    assert EnvConfig.from_meta(meta).heading == "swing_twist"
+    del meta["heading"]  # a file written before the frame was recorded
+    assert EnvConfig.from_meta(meta).heading == "x_axis"
+    with pytest.raises(ValueError, match="heading must be one of"):
+        ImitationEnv(EnvConfig(num_envs=1, heading="y_axis", nthread=1))
+
+
+def test_training_from_a_cnp_keeps_its_frame_and_from_scratch_uses_swing_twist(tmp_path):
+    from pdlib.rl import policy as P
+    from pdlib.rl import ppo
+
+    cfg = ppo.PPOConfig(samples=64, num_envs=8, horizon=8, minibatch=32, epochs=1)
+    env_cfg = EnvConfig(motion="walk", nthread=1)
+    assert "heading" not in P.load(P.resolve("base/walk")).meta  # shipped before the frame was recorded
+    fine = ppo.train(env_cfg, cfg, tmp_path / "fine", cnp="base/walk", progress=False)
+    assert P.load(fine).meta["heading"] == "x_axis"
+    scratch = ppo.train(env_cfg, cfg, tmp_path / "scratch", progress=False)
+    assert P.load(scratch).meta["heading"] == "swing_twist"
+    told = ppo.train(EnvConfig(motion="walk", nthread=1, heading="swing_twist"), cfg, tmp_path / "told",
+                     cnp="base/walk", progress=False)  # fmt: skip
+    assert P.load(told).meta["heading"] == "swing_twist"

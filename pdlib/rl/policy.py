@@ -313,7 +313,7 @@ META_SCHEMA: dict = {
     "num_params": (True, _pos_int), "arrays": (True, _arrays_field), "sha256": (True, _sha),
     "name": (False, _str), "motion": (False, _motion), "morphology": (False, _morphology),
     "terrain": (False, _terrain), "reward": (False, _one_of("tracking", "amp")),
-    "pose_reward": (False, _one_of("hinge", "rotation")),
+    "pose_reward": (False, _one_of("hinge", "rotation")), "heading": (False, _one_of("swing_twist", "x_axis")),
     "substeps": (False, lambda v: None if _is_int(v) and 1 <= v <= 40 else "an integer in [1, 40]"),
     "fall_height": (False, _pos_num), "max_root_drift": (False, _opt_pos_num),
     "max_pose_error": (False, _opt_pos_num), "max_trunk_drop": (False, _opt_pos_num),

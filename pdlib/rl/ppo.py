@@ -37,7 +37,7 @@ from torch import nn
 
 from pdlib.rl import policy as P
 from pdlib.config import atomic_path
-from pdlib.sim.env import EnvConfig, ImitationEnv
+from pdlib.sim.env import DEFAULT_HEADING, LEGACY_HEADING, EnvConfig, ImitationEnv
 
 ####################################################################################################
 # Config
@@ -261,6 +261,9 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     env_cfg = dataclasses.replace(env_cfg, num_envs=cfg.num_envs, seed=cfg.seed)
+    if env_cfg.heading is None:  # a fine-tuned policy sees what its CNP saw (EnvConfig.heading)
+        frame = P.load(P.resolve(cnp)).meta.get("heading", LEGACY_HEADING) if cnp is not None else DEFAULT_HEADING
+        env_cfg = dataclasses.replace(env_cfg, heading=frame)
     env = ImitationEnv(env_cfg)
     obs_dim = env.obs_dim
     actor = P.make_actor(cfg.arch, obs_dim, cfg.action_std)
@@ -477,7 +480,8 @@ def _run_config(env_cfg: EnvConfig, cfg: PPOConfig, obs_dim: int, cnp) -> dict:
     m = env_cfg.to_meta()
     cnp_sha = P.file_sha256(P.resolve(cnp)) if cnp is not None else None
     return dict(motion=m["motion"], morphology=m["morphology"], terrain=m["terrain"], arch=cfg.arch, reward=m["reward"],
-                pose_reward=m["pose_reward"], obs_dim=obs_dim, cnp_sha256=cnp_sha, seed=cfg.seed)  # fmt: skip
+                pose_reward=m["pose_reward"], obs_dim=obs_dim, cnp_sha256=cnp_sha, seed=cfg.seed,
+                heading=m["heading"])  # fmt: skip
 
 
 def _check_resume(saved: dict | None, now: dict, out: Path) -> None:

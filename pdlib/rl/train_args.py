@@ -201,7 +201,7 @@ def train_from_args(args: argparse.Namespace, meta: dict | None = None):
     env_cfg = env.EnvConfig(motion=args.motion, morph=args.morph, terrain=args.terrain, reward=args.reward,
                             pose_reward=args.pose_reward, fall_height=args.fall_height,
                             max_root_drift=args.max_root_drift, max_pose_error=args.max_pose_error,
-                            max_trunk_drop=args.max_trunk_drop,
+                            max_trunk_drop=args.max_trunk_drop, heading=args.heading,
                             **({} if args.threads is None else dict(nthread=args.threads)))  # fmt: skip
     cfg = ppo.PPOConfig(samples=parse_samples(args.samples), seed=args.seed, arch=args.arch,
                         num_envs=args.num_envs, cnp_lambda=args.cnp_lambda if cnp else 0.0, cnp_recentre=args.cnp_recentre,
@@ -253,6 +253,9 @@ def add_train_parser(sub) -> None:
     p.add_argument("--max-trunk-drop", type=pos_float, default=E["max_trunk_drop"][0], metavar="M",
                    help="also end a training episode when the root, chest or neck is M metres below the "
                         "reference's height for it (tried for cartwheel; evaluation never does)")
+    p.add_argument("--heading", default=E["heading"][0], choices=["swing_twist", "x_axis"],
+                   help="heading frame of the observations (default: the CNP's, else swing_twist; "
+                        "x_axis is the frame of the policies shipped before it was recorded)")
     p.add_argument("--samples", type=samples_arg, default=T["samples"][0], help="environment steps, e.g. 500k, 20M")
     p.add_argument("--seed", type=nonneg_int, default=T["seed"][0], help=T["seed"][1])
     p.add_argument("--arch", default=T["arch"][0], choices=["compact", "big"], help=T["arch"][1])

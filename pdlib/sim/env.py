@@ -18,7 +18,8 @@ Physics (chosen by measurement, see README "Simulation speed"):
   contact made in the very last substep ends the next step.
 
 Observation (paper Sec. 3.2: "the same 223-dimensional state representation as AMP"), all in
-the root's *heading frame* (rotated about z so that the root faces +x)::
+the root's *heading frame* (rotated about z so that the root faces +x; which yaw defines it:
+``EnvConfig.heading``)::
 
     [0]          root height above the ground under it                    1
     [1:43]       positions of bodies 1..14 relative to the root          14 x 3
@@ -51,7 +52,8 @@ import numpy as np
 
 from pdlib.body import character as C
 from pdlib.body import motion as M
-from pdlib.body.rotations import hinges_to_quat, quat_to_mat, x_axis_yaw
+from pdlib.body import rotations as Rt
+from pdlib.body.rotations import hinges_to_quat, quat_to_mat
 from pdlib.body.terrain import Terrain
 
 OBS_DIM = 223
@@ -61,6 +63,11 @@ CONTROL_HZ = 30.0
 TRUNK_BODIES = [C.BODY_NAMES.index(b) for b in ("root", "chest", "neck")]
 """body indices that ``max_trunk_drop`` watches"""
 KEY_BODIES = ("right_wrist", "left_wrist", "right_ankle", "left_ankle")  # end effectors
+HEADINGS = {"swing_twist": Rt.heading, "x_axis": Rt.x_axis_yaw}
+"""the yaw that defines the heading frame of the observations (:mod:`pdlib.body.rotations`)"""
+DEFAULT_HEADING = "swing_twist"
+LEGACY_HEADING = "x_axis"
+"""the frame of policy files that do not record one (every policy trained before it was recorded)"""
 
 ####################################################################################################
 # Config
@@ -109,6 +116,12 @@ class EnvConfig:
     curriculum for the cartwheel: a policy that lands on hands and feet and stays there while the
     clip stands up has its neck 0.5-0.9 m below the reference's; the hands-allowed contact rule
     and the root's ``fall_height`` let that crouch live). ``None``: off, as in evaluation"""
+    heading: str | None = None
+    """the heading frame of the observations (:data:`HEADINGS`): ``"swing_twist"``, the body's
+    heading, exact for tilted bodies; or ``"x_axis"``, the yaw of the root's x axis, the frame of
+    every policy trained before this setting existed (it spins when the root's x axis points down,
+    as in a crawl: 60 deg from the heading at the median crawl frame). ``None``: the CNP's frame
+    when training from one (``pdlib.rl.ppo.train``), else ``"swing_twist"``. A policy file records it"""
     init_noise: float = 0.0
     """std of Gaussian noise added to the start pose's hinge angles (radians) and, times 10,
     to its joint velocities (rad/s); evaluation uses it so seeded rollouts differ"""
@@ -129,7 +142,8 @@ class EnvConfig:
         terrain when they are lists); :meth:`from_meta` reads it back."""
         first = lambda x: x[0] if isinstance(x, (list, tuple)) else x  # noqa: E731
         meta = dict(motion=self.motion, morphology=dataclasses.asdict(C.get_morphology(first(self.morph))),
-                    terrain=Terrain.parse(first(self.terrain)).to_dict(), reward=self.reward, substeps=self.substeps)  # fmt: skip
+                    terrain=Terrain.parse(first(self.terrain)).to_dict(), reward=self.reward, substeps=self.substeps,
+                    heading=self.heading or DEFAULT_HEADING)  # fmt: skip
         meta.update({k: getattr(self, k) for k in self.TRAINING_ONLY})
         return meta
 
@@ -142,7 +156,8 @@ class EnvConfig:
         kw = dict(motion=meta.get("motion", "walk"),
                   morph=C.Morphology(**meta["morphology"]) if "morphology" in meta else "A",
                   terrain=Terrain(**meta["terrain"]) if meta.get("terrain") else "flat",
-                  reward=meta.get("reward", "tracking"), substeps=meta.get("substeps", 5))  # fmt: skip
+                  reward=meta.get("reward", "tracking"), substeps=meta.get("substeps", 5),
+                  heading=meta.get("heading", LEGACY_HEADING))  # fmt: skip
         if training:
             kw.update({k: meta[k] for k in cls.TRAINING_ONLY if k in meta})
         kw.update(overrides)
@@ -198,25 +213,29 @@ def joint_rotation_errors(q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-def pose_error(pos: np.ndarray, quat: np.ndarray, ref_pos: np.ndarray, ref_quat: np.ndarray) -> np.ndarray:
-    """(N,) mean distance in metres between body points relative to the root, each in its heading frame."""
-    a = np.einsum("nij,nbj->nbi", heading_inverse(quat[:, 0]), pos - pos[:, :1])
-    b = np.einsum("nij,nbj->nbi", heading_inverse(ref_quat[:, 0]), ref_pos - ref_pos[:, :1])
+def pose_error(pos: np.ndarray, quat: np.ndarray, ref_pos: np.ndarray, ref_quat: np.ndarray,
+               heading: str = "swing_twist") -> np.ndarray:
+    """(N,) mean distance in metres between body points relative to the root, each in its heading
+    frame (``heading``: a key of :data:`HEADINGS`)."""
+    a = np.einsum("nij,nbj->nbi", heading_inverse(quat[:, 0], heading), pos - pos[:, :1])
+    b = np.einsum("nij,nbj->nbi", heading_inverse(ref_quat[:, 0], heading), ref_pos - ref_pos[:, :1])
     return np.linalg.norm(a - b, axis=-1).mean(axis=1)
 
 
-def heading_inverse(q_root: np.ndarray) -> np.ndarray:
-    """(N, 3, 3): rotations that undo the root's heading (world -> heading frame)."""
-    yaw = x_axis_yaw(q_root)
+def heading_inverse(q_root: np.ndarray, heading: str = "swing_twist") -> np.ndarray:
+    """(N, 3, 3): rotations that undo the root's heading (world -> heading frame); ``heading``:
+    which yaw (:data:`HEADINGS`)."""
+    yaw = HEADINGS[heading](q_root)
     c, s = np.cos(yaw), np.sin(yaw)
     R = np.zeros(yaw.shape + (3, 3))
     R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1], R[..., 2, 2] = c, s, -s, c, 1.0
     return R
 
 
-def observe(pos, quat, linvel, angvel, ground) -> np.ndarray:
-    """The 223 numbers from body states (N, 15, 3|4) and the ground height under the root (N,)."""
-    RhT = heading_inverse(quat[:, 0]).transpose(0, 2, 1)  # (N, 3, 3): row vectors times Rh^T
+def observe(pos, quat, linvel, angvel, ground, heading: str = "swing_twist") -> np.ndarray:
+    """The 223 numbers from body states (N, 15, 3|4) and the ground height under the root (N,),
+    in the heading frame ``heading`` (:data:`HEADINGS`)."""
+    RhT = heading_inverse(quat[:, 0], heading).transpose(0, 2, 1)  # (N, 3, 3): row vectors times Rh^T
     rel = (pos[:, 1:] - pos[:, :1]) @ RhT  # (N, 14, 3)
     mats = quat_to_mat(quat)  # (N, 15, 3, 3)
     # tangent (x axis) and normal (z axis) columns of each body's rotation, in the heading frame
@@ -267,7 +286,7 @@ def load_reference_clip(motion: str, morph) -> M.MotionClip:
     return M.retarget(M.load_clip(motion), morph)
 
 
-def build_reference(clip: M.MotionClip, morph, episode_steps: int) -> Reference:
+def build_reference(clip: M.MotionClip, morph, episode_steps: int, heading: str = "swing_twist") -> Reference:
     """Tables of the clip at 30 Hz long enough for any start plus ``episode_steps`` steps."""
     dt = 1.0 / CONTROL_HZ
     if clip.loop:
@@ -298,7 +317,7 @@ def build_reference(clip: M.MotionClip, morph, episode_steps: int) -> Reference:
             # simulator: the reference goes through the same observation function
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, b, res, 0)
             ang[j, b - 1], lin[j, b - 1] = res[:3], res[3:]
-    obs = observe(pos, quat, lin, ang, np.zeros(J))
+    obs = observe(pos, quat, lin, ang, np.zeros(J), heading)
     phase = (t % clip.duration) / clip.duration if clip.duration > 0 else np.zeros(J)
     return Reference(qpos, qvel, pos, quat, lin, ang, obs, phase, num_starts)
 
@@ -348,6 +367,10 @@ class ImitationEnv:
             v = getattr(cfg, name)
             if v is not None and not v > 0:
                 raise ValueError(f"{name} must be > 0 metres or None (off), got {v}")
+        if cfg.heading is None:
+            cfg = dataclasses.replace(cfg, heading=DEFAULT_HEADING)
+        if cfg.heading not in HEADINGS:
+            raise ValueError(f"heading must be one of {sorted(HEADINGS)}, got {cfg.heading!r}")
         if not 1 <= cfg.substeps <= 40:
             raise ValueError(f"substeps must be in [1, 40], got {cfg.substeps}")
         self.cfg = cfg
@@ -372,7 +395,7 @@ class ImitationEnv:
             self._models[(morph, terr)] = mujoco.MjModel.from_xml_string(xml)
             if morph not in self._refs:
                 clip = load_reference_clip(cfg.motion, morph)
-                self._refs[morph] = build_reference(clip, morph, self.episode_steps)
+                self._refs[morph] = build_reference(clip, morph, self.episode_steps, cfg.heading)
         self.models = [self._models[(m, t)] for m, t in zip(self.morphs, self.terrains)]
         # sensing copies: timestep 0 (nothing moves), contacts and constraints off; one rollout
         # step of these returns the sensors of the current state (see the module docstring)
@@ -511,7 +534,7 @@ class ImitationEnv:
     def _observe(self, sens: np.ndarray, ground: np.ndarray | None = None) -> np.ndarray:
         pos, quat, lin, ang = self._split(sens)
         ground = self._ground_under_root(sens) if ground is None else ground
-        obs = observe(pos, quat, lin, ang, ground)
+        obs = observe(pos, quat, lin, ang, ground, self.cfg.heading)
         if self.cfg.reward == "tracking":
             ph = self._ref("phase", self.start_idx + self.t_idx) * 2 * np.pi
             obs = np.concatenate([obs, np.sin(ph)[:, None], np.cos(ph)[:, None]], axis=1)
@@ -619,7 +642,7 @@ class ImitationEnv:
                 info["drifted"] = drift > self.cfg.max_root_drift
                 fell |= info["drifted"]
             if self.cfg.max_pose_error is not None:
-                err = pose_error(pos, quat, self._ref("pos", idx), self._ref("quat", idx))
+                err = pose_error(pos, quat, self._ref("pos", idx), self._ref("quat", idx), self.cfg.heading)
                 info["strayed"] = err > self.cfg.max_pose_error
                 fell |= info["strayed"]
             if self.cfg.max_trunk_drop is not None:

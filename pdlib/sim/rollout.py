@@ -95,7 +95,7 @@ def run(pol, n: int = 1, seconds: float = 10.0, seed: int = 0, init_noise: float
             obs, _, term, trunc, info = env.step(act)
             sp = env.step_poses  # poses at the end of the step, before any auto-reset
             pos, quat, rpos, rquat = sp["pos"], sp["quat"], sp["ref_pos"], sp["ref_quat"]
-            esum += np.where(alive, pose_error(pos, quat, rpos, rquat), 0.0)
+            esum += np.where(alive, pose_error(pos, quat, rpos, rquat, env.cfg.heading), 0.0)
             ecount += alive
             if "poses" in record:
                 for k, v in zip(traj, (pos, quat, rpos, rquat)):
