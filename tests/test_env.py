@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
-from pdlib import character as C
-from pdlib.env import OBS_DIM, EnvConfig, ImitationEnv, observe, quat_to_mat
+from pdlib.body import character as C
+from pdlib.body.rotations import quat_to_mat
+from pdlib.sim.env import OBS_DIM, EnvConfig, ImitationEnv, observe
 
 
 @pytest.fixture(scope="module")
@@ -130,7 +131,7 @@ def test_winding_reference_starts_near_the_mean_pose_and_rewards_wrap():
     clips are re-fitted not to, see test_motion): its mean pose is a circular mean, start states
     lie within half a turn of it, and the pose reward does not change when a hinge is turned by
     2 pi (the same configuration)."""
-    from pdlib.env import mean_pose, wrap_angle
+    from pdlib.sim.env import mean_pose, wrap_angle
 
     assert np.allclose(wrap_angle([np.pi, -np.pi, 3 * np.pi + 0.1, 0.2]), [-np.pi, -np.pi, -np.pi + 0.1, 0.2])
     walk = ImitationEnv(EnvConfig(motion="walk", num_envs=2, nthread=1))
@@ -184,7 +185,7 @@ def test_tracking_terminations(field, flag):
 def test_trunk_drop_ends_episodes_whose_trunk_sinks_below_the_reference():
     """max_trunk_drop flags exactly the characters whose root, chest or neck is more than the limit
     below the reference's (flat ground: heights are world z); loose limits and None never fire."""
-    from pdlib.env import TRUNK_BODIES
+    from pdlib.sim.env import TRUNK_BODIES
 
     def run(limit, n=10):
         env = ImitationEnv(EnvConfig(motion="cartwheel", num_envs=8, nthread=1, max_trunk_drop=limit))
@@ -213,7 +214,7 @@ def test_trunk_drop_ends_episodes_whose_trunk_sinks_below_the_reference():
 def test_rotation_pose_reward_ignores_how_a_ball_joint_splits_over_its_hinges():
     """At gimbal lock (xzy with z = -pi/2) x and y turn about the same axis: (x + d, z, y - d)
     is the same shoulder rotation. The 'rotation' pose term sees no error; the hinge term does."""
-    from pdlib.env import _joint_layout, joint_rotation_errors
+    from pdlib.sim.env import _joint_layout, joint_rotation_errors
 
     layout = _joint_layout()
     assert len(layout) == 12 and sum(len(ids) for ids, _ in layout) == 28
@@ -276,8 +277,8 @@ def test_reference_observations_go_through_the_simulator_observation():
     """AMP's 'real' data: the reference state observed exactly as the sensors observe a character."""
     import mujoco
 
-    from pdlib import character as C
-    from pdlib.env import _sensor_xml, build_reference, load_reference_clip, observe
+    from pdlib.body import character as C
+    from pdlib.sim.env import _sensor_xml, build_reference, load_reference_clip, observe
 
     morph = C.get_morphology("D")
     ref = build_reference(load_reference_clip("run", morph), morph, 30)
@@ -290,3 +291,60 @@ def test_reference_observations_go_through_the_simulator_observation():
         b = d.sensordata.reshape(15, 13)[None]
         o = observe(b[..., 0:3], b[..., 3:7], b[..., 7:10], b[..., 10:13], np.zeros(1))[0]
         np.testing.assert_allclose(ref.obs[j], o, atol=1e-9)
+
+
+@pytest.mark.parametrize("heading", ["swing_twist", "x_axis"])
+def test_both_heading_frames_are_invariant_to_turning_about_z(rng, heading):
+    pos, quat = rng.normal(size=(3, 15, 3)), rng.normal(size=(3, 15, 4))
+    quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
+    lin, ang = rng.normal(size=(3, 15, 3)), rng.normal(size=(3, 15, 3))
+    from pdlib.body.rotations import quat_mul
+
+    qz = np.array([np.cos(0.35), 0, 0, np.sin(0.35)])
+    Rz = quat_to_mat(qz)
+    o1 = observe(pos, quat, lin, ang, np.zeros(3), heading)
+    o2 = observe(pos @ Rz.T, quat_mul(qz, quat), lin @ Rz.T, ang @ Rz.T, np.zeros(3), heading)
+    assert np.allclose(o1, o2, atol=1e-9)
+
+
+def test_the_swing_twist_frame_holds_still_where_the_x_axis_frame_spins():
+    """A body pitched 88 deg forward (its x axis nearly straight down, as in a crawl) tilting
+    sideways by +-2 deg: the swing-twist heading moves by about as much as the tilt (3.9 deg), the
+    x axis's yaw by 90 deg, and the observation with it."""
+    from pdlib.body.rotations import heading, quat_mul, x_axis_yaw
+
+    def about(axis, angle):
+        return np.r_[np.cos(angle / 2), np.sin(angle / 2) * np.asarray(axis, float)]
+
+    yaw = 0.3
+    qs = np.stack([quat_mul(quat_mul(about([0, 0, 1], yaw), about([1, 0, 0], np.radians(t))),
+                            about([0, 1, 0], np.radians(88))) for t in (-2.0, 2.0)])  # fmt: skip
+    wrap = lambda a: abs((a + np.pi) % (2 * np.pi) - np.pi)  # noqa: E731
+    assert wrap(heading(qs[0]) - heading(qs[1])) < np.radians(5)
+    assert wrap(x_axis_yaw(qs[0]) - x_axis_yaw(qs[1])) > np.radians(80)
+
+
+def test_policy_files_record_the_heading_frame_and_old_files_read_as_x_axis():
+    meta = EnvConfig(motion="walk").to_meta()
+    assert meta["heading"] == "swing_twist"  # the default of a new policy without a CNP
+    assert EnvConfig.from_meta(meta).heading == "swing_twist"
+    del meta["heading"]  # a file written before the frame was recorded
+    assert EnvConfig.from_meta(meta).heading == "x_axis"
+    with pytest.raises(ValueError, match="heading must be one of"):
+        ImitationEnv(EnvConfig(num_envs=1, heading="y_axis", nthread=1))
+
+
+def test_training_from_a_cnp_keeps_its_frame_and_from_scratch_uses_swing_twist(tmp_path):
+    from pdlib.rl import policy as P
+    from pdlib.rl import ppo
+
+    cfg = ppo.PPOConfig(samples=64, num_envs=8, horizon=8, minibatch=32, epochs=1)
+    env_cfg = EnvConfig(motion="walk", nthread=1)
+    assert "heading" not in P.load(P.resolve("base/walk")).meta  # shipped before the frame was recorded
+    fine = ppo.train(env_cfg, cfg, tmp_path / "fine", cnp="base/walk", progress=False)
+    assert P.load(fine).meta["heading"] == "x_axis"
+    scratch = ppo.train(env_cfg, cfg, tmp_path / "scratch", progress=False)
+    assert P.load(scratch).meta["heading"] == "swing_twist"
+    told = ppo.train(EnvConfig(motion="walk", nthread=1, heading="swing_twist"), cfg, tmp_path / "told",
+                     cnp="base/walk", progress=False)  # fmt: skip
+    assert P.load(told).meta["heading"] == "swing_twist"
