@@ -162,3 +162,16 @@ def test_corrupt_clip_file(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="expected"):
         M.load_clip("bad")
     M._load_raw.cache_clear()
+
+
+def test_the_slow_and_fast_walks_are_the_walk_time_warped():
+    walk, slow, fast = M.load_clip("walk"), M.load_clip("walk_slow"), M.load_clip("walk_fast")
+    assert slow.name == "walk_slow" and fast.name == "walk_fast" and slow.loop == walk.loop
+    assert slow.duration == pytest.approx(walk.duration / 0.75, rel=0.02)
+    assert fast.duration == pytest.approx(walk.duration / 1.3, rel=0.02)
+    # the same poses at the warped times: frame k of the fast walk is the walk ~1.3 k dt in
+    k = np.arange(len(fast.qpos))
+    assert np.allclose(fast.qpos, walk.replace(loop=False).sample(k * walk.duration / k[-1]), atol=1e-9)
+    assert {"walk_slow", "walk_fast", "tpose"} <= set(M.known_motions())
+    with pytest.raises(ValueError, match="time-warped"):
+        M.load_clip("walk_sideways")

@@ -62,9 +62,15 @@ def available_clips() -> list[str]:
     return sorted(p.stem.removeprefix("humanoid3d_") for p in motions_dir().glob("humanoid3d_*.txt"))
 
 
+DERIVED_MOTIONS: dict[str, tuple[str, float]] = {"walk_slow": ("walk", 0.75), "walk_fast": ("walk", 1.3)}
+"""Motions made from a clip by :func:`time_warp`: ``name -> (clip, speed)``. Each is a motion type
+of its own (the slow and fast walks of paper Sec. 5.3, neighbours of the walk in policy space)."""
+
+
 def known_motions() -> list[str]:
-    """Every motion name a policy may imitate: the clips found and ``"tpose"`` (the CNP's)."""
-    return available_clips() + ["tpose"]
+    """Every motion name a policy may imitate: the clips found, the :data:`DERIVED_MOTIONS` and
+    ``"tpose"`` (the CNP's)."""
+    return available_clips() + sorted(DERIVED_MOTIONS) + ["tpose"]
 
 
 def _quat_yup_to_zup(q: np.ndarray) -> np.ndarray:
@@ -244,7 +250,8 @@ def _slerp(q0: np.ndarray, q1: np.ndarray, a: np.ndarray) -> np.ndarray:
 def _load_raw(name: str) -> tuple[np.ndarray, bool]:
     path = motions_dir() / f"humanoid3d_{name}.txt"
     if not path.is_file():
-        raise ValueError(f"unknown clip {name!r}: available clips are {available_clips()}")
+        raise ValueError(f"unknown clip {name!r}: available clips are {available_clips()} and the time-warped "
+                         f"{sorted(DERIVED_MOTIONS)}")
     try:
         d = json.loads(path.read_text())
         frames = np.asarray(d["Frames"], dtype=np.float64)
@@ -259,7 +266,11 @@ def load_clip(name: str) -> MotionClip:
     """Load a DeepMimic clip by name (see :func:`available_clips`) in MuJoCo's frame.
 
     A ball joint of a cyclic clip whose Euler angles wind by whole turns over a cycle is re-fitted
-    not to wind (:func:`unwind_hinges`); of the 15 clips only dance_a's right shoulder does."""
+    not to wind (:func:`unwind_hinges`); of the 15 clips only dance_a's right shoulder does. A name
+    of :data:`DERIVED_MOTIONS` gives its clip time-warped (``"walk_fast"``: the walk at 1.3x)."""
+    if name in DERIVED_MOTIONS:
+        base, speed = DERIVED_MOTIONS[name]
+        return time_warp(load_clip(base), speed).replace(name=name)
     frames, loop = _load_raw(str(name).removeprefix("humanoid3d_"))
     dt = float(np.median(frames[:, 0]))
     root_pos = frames[:, 1:4][:, [0, 2, 1]] * np.array([1.0, -1.0, 1.0])  # (x, -z, y)
