@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 import time
 from dataclasses import dataclass, field
@@ -234,6 +235,34 @@ def _write_log(path: Path, rows: list[dict]):
         w.writerows(rows)
 
 
+class _LogWriter:
+    """``log.csv`` kept equal to :func:`_write_log` of all rows, but written in O(new rows): the
+    first write of a :func:`train` call rewrites the file atomically (on a resume that also
+    repairs a file left behind, or with a torn last row, by a kill); later writes append the new
+    rows with one ``write`` call. If the file's size is not what this writer left (the file was
+    replaced, removed or truncated), it is rewritten in full again."""
+
+    def __init__(self, path: Path):
+        self.path, self.rows, self.size = path, None, None
+
+    def write(self, rows: list[dict]) -> None:
+        size = self.path.stat().st_size if self.path.is_file() else None
+        if self.rows is None or size != self.size or len(rows) < self.rows:
+            _write_log(self.path, rows)
+        elif len(rows) > self.rows:
+            buf = io.StringIO()
+            csv.DictWriter(buf, fieldnames=LOG_FIELDS).writerows(rows[self.rows :])
+            with open(self.path, "ab") as f:
+                f.write(buf.getvalue().encode())
+        self.rows, self.size = len(rows), self.path.stat().st_size
+
+
+def _state_dict(st: TrainState) -> dict:
+    """``dataclasses.asdict(st)`` without its deep copy of the log (the same pickled bytes; the
+    copy took 0.16 s per checkpoint after 4883 iterations)."""
+    return {f.name: getattr(st, f.name) for f in dataclasses.fields(st)}
+
+
 PHASES = ("physics", "sensing", "obs_reward", "policy_forward", "gae", "actor_update", "critic_update",
           "log_checkpoint", "other")  # fmt: skip
 """The parts of a training run's wall time that ``timing`` reports (``pdlib bench train``)."""
@@ -326,6 +355,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
 
         bar = tqdm(total=cfg.samples, initial=st.samples, unit="sample", unit_scale=True, desc=name, smoothing=0.1)
     ep_len = np.zeros(N)
+    log_writer = _LogWriter(log_path)
     tm = dict.fromkeys(PHASES, 0.0)
     t_loop, samples0 = time.perf_counter(), st.samples
     t_start = time.perf_counter() - st.wall_s
@@ -446,13 +476,14 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             bar.set_postfix(rew=row["mean_reward"], ep_len=row["episode_len"], refresh=False)
         if st.iteration % cfg.checkpoint_every == 0 or st.samples >= cfg.samples or st.wall_s >= cfg.max_wall_s:
             # the checkpoint first: it holds the log too, so a kill between the two writes leaves
-            # log.csv one row behind (rewritten on resume), never ahead of what resumes
+            # log.csv one row behind (or with a torn last row: rewritten on resume), never ahead
+            # of what resumes
             _atomic_torch_save(dict(actor=actor.state_dict(), critic=critic.state_dict(), opt_pi=opt_pi.state_dict(),
-                                    opt_v=opt_v.state_dict(), state=dataclasses.asdict(st), theta_cnp=theta_cnp,
+                                    opt_v=opt_v.state_dict(), state=_state_dict(st), theta_cnp=theta_cnp,
                                     amp=amp.state_dict() if amp is not None else None,
                                     env_rng_seed=int(env.rng.integers(2**62)), run_config=run_config,
                                     gen_seed=int(torch.randint(2**62, (1,), generator=gen))), ckpt_path)  # fmt: skip
-            _write_log(log_path, st.log)
+            log_writer.write(st.log)
             _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
         # a snapshot each time the wall clock passes a multiple of the interval (whatever files a
         # copied or resumed run folder already holds)
