@@ -28,6 +28,7 @@ import csv
 import dataclasses
 import io
 import json
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -168,6 +169,27 @@ def clipped_surrogate(new_logp: torch.Tensor, old_logp: torch.Tensor, adv: torch
     policy being updated and the one that collected them, and their (normalised) advantages."""
     ratio = torch.exp(new_logp - old_logp)
     return -torch.min(ratio * adv, ratio.clamp(1 - clip, 1 + clip) * adv).mean()
+
+
+_LOGP_CONSTANTS: dict = {}
+
+
+def gaussian_log_prob(value: torch.Tensor, mu: torch.Tensor, std: float, full_scale: bool = False) -> torch.Tensor:
+    """``torch.distributions.Normal(mu, scale).log_prob(value)``, bit for bit (values and
+    gradients): the same operations in the same order, without a distribution object (and its
+    argument checks) per call. ``scale`` is the number ``std`` (``full_scale=False``, broadcast as
+    ``Normal`` broadcasts a number) or ``torch.full_like(mu, std)`` (``True``, as
+    :meth:`policy.MLPActor.dist`); the tensors that depend on it alone (``2 var``, ``log scale``)
+    are made once per shape by a real ``Normal`` and kept."""
+    key = (tuple(mu.shape), mu.dtype, float(std), full_scale)
+    c = _LOGP_CONSTANTS.get(key)
+    if c is None:
+        with torch.no_grad():
+            zero = torch.zeros(mu.shape, dtype=mu.dtype)
+            d = torch.distributions.Normal(zero, torch.full_like(zero, std) if full_scale else float(std))
+            c = _LOGP_CONSTANTS[key] = (2 * d.scale**2, d.scale.log())
+    two_var, log_scale = c
+    return -((value - mu) ** 2) / two_var - log_scale - math.log(math.sqrt(2 * math.pi))
 
 
 def cnp_step(actor: P.MLPActor, theta_cnp: torch.Tensor, lam: float, opt: torch.optim.Optimizer) -> None:
@@ -369,11 +391,12 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             with torch.no_grad():
                 mu = actor(o)
                 a = mu + cfg.action_std * torch.randn(mu.shape, generator=gen)
-                logp = torch.distributions.Normal(mu, cfg.action_std).log_prob(a).sum(-1)
+                logp = gaussian_log_prob(a, mu, cfg.action_std).sum(-1)  # Normal(mu, std).log_prob(a)
                 v = critic(o)
             t1 = time.perf_counter()
             tm["policy_forward"] += t1 - t0
-            nobs, rew, term, trunc, info = env.step(a.numpy())
+            a_np = a.numpy()
+            nobs, rew, term, trunc, info = env.step(a_np)
             tm["obs_reward"] += time.perf_counter() - t1
             buf_next[t] = nobs
             n_diverged += int(info["diverged"].sum())
@@ -385,12 +408,13 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                 if tr.any():  # truncated: bootstrap from the value of the last observation
                     with torch.no_grad():
                         buf_boot[t, ids[tr]] = cfg.gamma * critic(torch.as_tensor(info["final_obs"][tr])).numpy()
-            buf_obs[t], buf_act[t], buf_logp[t], buf_val[t] = obs, a.numpy(), logp.numpy(), v.numpy()
-            buf_rew[t], buf_done[t], buf_term[t] = rew, (term | trunc), term
+            done = term | trunc
+            buf_obs[t], buf_act[t], buf_logp[t], buf_val[t] = obs, a_np, logp.numpy(), v.numpy()
+            buf_rew[t], buf_done[t], buf_term[t] = rew, done, term
             ep_len += 1
-            for i in np.flatnonzero(term | trunc):
-                finished_len.append(ep_len[i])
-                ep_len[i] = 0.0
+            ended = np.flatnonzero(done)
+            finished_len.extend(ep_len[ended].tolist())
+            ep_len[ended] = 0.0
             obs = nobs
         amp_stats = {}
         if amp is not None:  # Eq. (AMP): the discriminator's reward for each transition
@@ -411,6 +435,11 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         critic.norm.update(b_obs)
         if actor.norm is not None:
             actor.norm.update(b_obs)
+        # each network's input normalised once per iteration, not per minibatch: the norms are
+        # elementwise and change only above, so norm(b_obs)[mb] == norm(b_obs[mb]) bit for bit
+        with torch.no_grad():
+            v_in = critic.norm(b_obs)
+            pi_in = actor.norm(b_obs) if actor.norm is not None else b_obs
         stats = dict(loss_pi=[], loss_v=[], loss_cnp=[], approx_kl=[], clipfrac=[])
         idx = np.arange(T * N)
         rng = np.random.default_rng(cfg.seed + st.iteration)
@@ -419,12 +448,13 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             for s in range(0, T * N, cfg.minibatch):
                 t0 = time.perf_counter()
                 mb = torch.as_tensor(idx[s : s + cfg.minibatch])
-                dist = actor.dist(b_obs[mb])
-                new_logp = dist.log_prob(b_act[mb]).sum(-1)
+                mu = actor.pi(pi_in[mb])  # actor(b_obs[mb])
+                new_logp = gaussian_log_prob(b_act[mb], mu, actor.action_std, full_scale=True).sum(-1)  # actor.dist
                 a_mb = b_adv[mb]
                 a_mb = (a_mb - a_mb.mean()) / (a_mb.std() + 1e-8)
                 loss_pi = clipped_surrogate(new_logp, b_logp[mb], a_mb, cfg.clip)
-                loss_cnp = cnp_penalty(actor, theta_cnp, cfg.cnp_lambda)  # Eq. (CNP)
+                with torch.set_grad_enabled(not cfg.cnp_decoupled):  # decoupled: only logged
+                    loss_cnp = cnp_penalty(actor, theta_cnp, cfg.cnp_lambda)  # Eq. (CNP)
                 opt_pi.zero_grad()
                 (loss_pi if cfg.cnp_decoupled else loss_pi + loss_cnp).backward()
                 nn.utils.clip_grad_norm_(actor.parameters(), cfg.max_grad_norm)
@@ -433,7 +463,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                     cnp_step(actor, theta_cnp, cfg.cnp_lambda, opt_pi)
                 t1 = time.perf_counter()
                 tm["actor_update"] += t1 - t0
-                loss_v = ((critic(b_obs[mb]) - b_ret[mb]) ** 2).mean()
+                loss_v = ((critic.v(v_in[mb]).squeeze(-1) - b_ret[mb]) ** 2).mean()  # critic(b_obs[mb])
                 opt_v.zero_grad()
                 loss_v.backward()
                 nn.utils.clip_grad_norm_(critic.parameters(), cfg.max_grad_norm)

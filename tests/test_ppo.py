@@ -40,6 +40,22 @@ def test_gae_equals_reference_loop(rng):
     assert np.allclose(adv1[0], rew.sum(0) - value[0])
 
 
+@pytest.mark.parametrize("shape", [(128, 28), (1024, 28), (200, 28), (7, 3)])
+@pytest.mark.parametrize("full_scale", [False, True])
+def test_gaussian_log_prob_is_normal_log_prob_bit_for_bit(shape, full_scale):
+    g = torch.Generator().manual_seed(shape[0])
+    mu = (torch.randn(shape, generator=g) * 2).requires_grad_()
+    a = mu.detach() + 0.05 * torch.randn(shape, generator=g)
+    w = torch.randn(shape[0], generator=g)
+    scale = torch.full_like(mu, 0.05) if full_scale else 0.05
+    ref = torch.distributions.Normal(mu, scale).log_prob(a).sum(-1)
+    (gr,) = torch.autograd.grad((ref * w).sum(), mu)
+    for _ in range(2):  # the second call takes the cached constants
+        new = ppo.gaussian_log_prob(a, mu, 0.05, full_scale=full_scale).sum(-1)
+        (gn,) = torch.autograd.grad((new * w).sum(), mu)
+        assert torch.equal(new, ref) and torch.equal(gn, gr)
+
+
 def test_cnp_gradient_closed_form():
     actor = P.CompactActor(223)
     theta_cnp = torch.as_tensor(actor.get_theta()) + 0.1 * torch.randn(actor.num_params())
