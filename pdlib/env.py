@@ -429,6 +429,8 @@ class ImitationEnv:
         self._sense_sens = np.zeros((N, 1, m0.nsensordata))
         self._sense_ctrl = np.zeros((N, 1, m0.nu))
         self._ref_of_env = [self._refs[m] for m in self.morphs]
+        self._ref_len = np.array([len(r.qpos) for r in self._ref_of_env])  # grid points of each env's table
+        self._all_flat = all(t.is_flat for t in self.terrains)
         self._mean_pose = {m: mean_pose(r.qpos[:, 7:]) for m, r in self._refs.items()}
         self._same_ref = len(self._refs) == 1
         self.rng = np.random.default_rng(cfg.seed)
@@ -477,6 +479,8 @@ class ImitationEnv:
         return np.stack([getattr(r, name)[i] for r, i in zip(self._ref_of_env, idx)])
 
     def _ground(self, env_ids, x, y) -> np.ndarray:
+        if self._all_flat:
+            return np.zeros(len(env_ids))
         return np.array([self.terrains[e].height_at(xx, yy) for e, xx, yy in zip(env_ids, x, y)]) \
             if any(not self.terrains[e].is_flat for e in env_ids) else np.zeros(len(env_ids))
 
@@ -534,12 +538,18 @@ class ImitationEnv:
     def _ground_under_root(self, sens: np.ndarray) -> np.ndarray:
         return self._ground(range(self.num_envs), sens[:, 0], sens[:, 1])
 
-    def _observe(self, sens: np.ndarray, ground: np.ndarray | None = None) -> np.ndarray:
+    def _observe(self, sens: np.ndarray, ground: np.ndarray | None = None, ids: np.ndarray | None = None) -> np.ndarray:
+        """Observations of every character from its sensors ``sens`` (N, nsensordata), or of the
+        characters ``ids`` only (the rows ``ids`` of the full result, bit for bit)."""
+        idx = self.start_idx + self.t_idx
+        if ids is not None:
+            sens, idx = sens[ids], idx[ids]
         pos, quat, lin, ang = self._split(sens)
-        ground = self._ground_under_root(sens) if ground is None else ground
+        if ground is None:
+            ground = self._ground(range(self.num_envs) if ids is None else ids, sens[:, 0], sens[:, 1])
         obs = observe(pos, quat, lin, ang, ground)
         if self.cfg.reward == "tracking":
-            ph = self._ref("phase", self.start_idx + self.t_idx) * 2 * np.pi
+            ph = self._ref("phase", idx) * 2 * np.pi
             obs = np.concatenate([obs, np.sin(ph)[:, None], np.cos(ph)[:, None]], axis=1)
         return obs.astype(np.float32)
 
@@ -558,7 +568,7 @@ class ImitationEnv:
         idx = self.start_idx + self.t_idx
         return self._ref("pos", idx) + self.origin[:, None, :], self._ref("quat", idx)
 
-    def tracking_reward(self, sens, qpos, qvel, idx, ground) -> np.ndarray:
+    def tracking_reward(self, sens, qpos, qvel, idx, ground, ref: dict | None = None) -> np.ndarray:
         """A DeepMimic-style reward (Peng et al. 2018): 0.65 pose + 0.1 velocity + 0.15 end
         effectors + 0.1 root, each term in [0, 1].
 
@@ -580,10 +590,16 @@ class ImitationEnv:
 
         The root term compares the horizontal position with the reference path and the height
         above the ground under the root with the reference's height above its flat floor.
+
+        ``ref``: the reference tables at ``idx`` if already gathered (``qpos``, ``qvel``, ``pos``,
+        ``quat``, and ``pos_world`` = ``pos`` + the terrain origin).
         """
         pos, quat, _, _ = self._split(sens)
-        r_q, r_v = self._ref("qpos", idx), self._ref("qvel", idx)
-        r_pos = self._ref("pos", idx) + self.origin[:, None, :]
+        if ref is None:
+            ref = dict(qpos=self._ref("qpos", idx), qvel=self._ref("qvel", idx), pos=self._ref("pos", idx),
+                       quat=self._ref("quat", idx))  # fmt: skip
+            ref["pos_world"] = ref["pos"] + self.origin[:, None, :]
+        r_q, r_v, r_pos = ref["qpos"], ref["qvel"], ref["pos_world"]
         if self.cfg.pose_reward == "rotation":
             pose = np.exp(-2.0 * joint_rotation_errors(qpos[:, 7:], r_q[:, 7:])).mean(axis=1)
         else:
@@ -593,8 +609,8 @@ class ImitationEnv:
         r_ee = r_pos[:, self.key_idx] - r_pos[:, :1]
         ee_r = np.exp(-5.0 * np.linalg.norm(ee - r_ee, axis=2)).mean(axis=1)
         root_err = np.sum((pos[:, 0, :2] - r_pos[:, 0, :2]) ** 2, axis=1) \
-            + (pos[:, 0, 2] - ground - self._ref("pos", idx)[:, 0, 2]) ** 2
-        dq = np.abs(np.sum(quat[:, 0] * self._ref("quat", idx)[:, 0], axis=1)).clip(0, 1)
+            + (pos[:, 0, 2] - ground - ref["pos"][:, 0, 2]) ** 2
+        dq = np.abs(np.sum(quat[:, 0] * ref["quat"][:, 0], axis=1)).clip(0, 1)
         root_rot_err = (2 * np.arccos(dq)) ** 2
         return 0.65 * pose + 0.10 * vel + 0.15 * ee_r + 0.10 * np.exp(-10.0 * root_err - 5.0 * root_rot_err)
 
@@ -619,13 +635,20 @@ class ImitationEnv:
         idx = self.start_idx + self.t_idx
         nq = self.models[0].nq
         qpos, qvel = self._state[:, 1 : 1 + nq], self._state[:, 1 + nq :]
-        finite = np.isfinite(self._state).all(axis=1) & ~diverged
+        state_finite = np.isfinite(self._state).all(axis=1)
+        finite = state_finite & ~diverged
+        all_finite = bool(state_finite.all())  # then np.nan_to_num of the state is a plain copy
         # rewards
         info: dict = {"diverged": ~finite}  # (N,) bool: this step's simulation blew up (counts as a fall)
-        sens = np.nan_to_num(sens)
+        sens = sens.copy() if np.isfinite(sens).all() else np.nan_to_num(sens)
         ground = self._ground_under_root(sens)
+        # the reference tables at this step, gathered once
+        ref = dict(qpos=self._ref("qpos", idx), qvel=self._ref("qvel", idx), pos=self._ref("pos", idx),
+                   quat=self._ref("quat", idx))  # fmt: skip
+        ref["pos_world"] = ref["pos"] + self.origin[:, None, :]
         if self.cfg.reward == "tracking":
-            rew = self.tracking_reward(sens, np.nan_to_num(qpos), np.nan_to_num(qvel), idx, ground)
+            rew = self.tracking_reward(sens, qpos if all_finite else np.nan_to_num(qpos),
+                                       qvel if all_finite else np.nan_to_num(qvel), idx, ground, ref)  # fmt: skip
         else:
             rew = np.zeros(self.num_envs)  # the AMP reward comes from the discriminator (pdlib.amp)
         pos, quat, _, _ = self._split(sens)
@@ -636,30 +659,29 @@ class ImitationEnv:
                 # (N, len(contact_bodies)) bool: that body touched the ground in some substep
                 info["touched"] = self._out_sens[:, :, 15 * 13 :].max(axis=1) > 0.5
                 fell |= info["touched"].any(axis=1)
-            height = np.nan_to_num(qpos[:, 2], nan=-1e9) - ground  # root above the ground under it
-            info["low"] = height < self._ref("pos", idx)[:, 0, 2] - self.cfg.fall_height
+            root_z = qpos[:, 2] if all_finite else np.nan_to_num(qpos[:, 2], nan=-1e9)
+            height = root_z - ground  # root above the ground under it
+            info["low"] = height < ref["pos"][:, 0, 2] - self.cfg.fall_height
             fell |= info["low"]
             if self.cfg.max_root_drift is not None:
-                r_xy = self._ref("pos", idx)[:, 0, :2] + self.origin[:, :2]
-                drift = np.linalg.norm(np.nan_to_num(qpos[:, :2]) - r_xy, axis=1)
+                r_xy = ref["pos"][:, 0, :2] + self.origin[:, :2]
+                drift = np.linalg.norm((qpos[:, :2] if all_finite else np.nan_to_num(qpos[:, :2])) - r_xy, axis=1)
                 info["drifted"] = drift > self.cfg.max_root_drift
                 fell |= info["drifted"]
             if self.cfg.max_pose_error is not None:
-                err = pose_error(pos, quat, self._ref("pos", idx), self._ref("quat", idx))
+                err = pose_error(pos, quat, ref["pos"], ref["quat"])
                 info["strayed"] = err > self.cfg.max_pose_error
                 fell |= info["strayed"]
             if self.cfg.max_trunk_drop is not None:
-                drop = self._ref("pos", idx)[:, TRUNK_BODIES, 2] - (pos[:, TRUNK_BODIES, 2] - ground[:, None])
+                drop = ref["pos"][:, TRUNK_BODIES, 2] - (pos[:, TRUNK_BODIES, 2] - ground[:, None])
                 info["sank"] = (drop > self.cfg.max_trunk_drop).any(axis=1)
                 fell |= info["sank"]
-        ref_len = np.array([len(r.qpos) for r in self._ref_of_env])
-        truncated = ~fell & ((self.t_idx >= self.episode_steps) | (idx >= ref_len - 1))
+        truncated = ~fell & ((self.t_idx >= self.episode_steps) | (idx >= self._ref_len - 1))
         done = fell | truncated
         rew = np.where(fell, 0.0, rew)
         self._last_sens[:] = sens
         # poses at the end of this step, kept before any auto-reset (for metrics and videos)
-        self.step_poses = dict(pos=pos.copy(), quat=quat.copy(),
-                               ref_pos=self._ref("pos", idx) + self.origin[:, None, :], ref_quat=self._ref("quat", idx))
+        self.step_poses = dict(pos=pos.copy(), quat=quat.copy(), ref_pos=ref["pos_world"], ref_quat=ref["quat"])
         obs = self._observe(self._last_sens, ground)
         if done.any():
             ids = np.flatnonzero(done)
@@ -667,7 +689,7 @@ class ImitationEnv:
             info["final_ids"] = ids
             info["episode_steps"] = self.t_idx[ids].copy()
             self._reset_envs(ids)
-            obs[ids] = self._observe(self._last_sens)[ids]
+            obs[ids] = self._observe(self._last_sens, ids=ids)
         return obs, rew.astype(np.float32), fell, truncated, info
 
 
