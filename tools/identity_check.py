@@ -13,7 +13,7 @@ truncations and every ``info`` array). Run it against two checkouts and compare 
     diff /tmp/orig.txt /tmp/new.txt && echo IDENTICAL
 
 The default case is walk on body D from base/walk (falls often) with 1-second episodes (so the
-rollouts also truncate); ``--all`` adds variants that reach the other code paths (mixed bodies, rough terrain,
+rollouts also truncate); ``--all`` adds variants that reach the other code paths (mixed bodies, rough terrain, non-finite simulation outputs,
 the big actor with input normalisation, the training-only terminations, the rotation pose reward,
 the CNP term inside Adam, an adaptive step size, a resume from a checkpoint).
 """
@@ -106,9 +106,29 @@ def train_case(name: str, env_kw: dict, ppo_kw: dict, cnp: str | None = "base/wa
           f"last mean_reward={rew})", flush=True)
 
 
-def env_case(name: str, steps: int = 200, **env_kw):
+class _NaNPool:
+    """A rollout pool that writes NaN into some outputs (a blown-up simulation's state or
+    sensors), so that the non-finite paths of ``env.step`` run too."""
+
+    def __init__(self, pool, rng):
+        self.pool, self.rng = pool, rng
+
+    def rollout(self, *args, **kw):
+        self.pool.rollout(*args, **kw)
+        if self.rng.random() < 0.3:
+            out = kw["state"] if self.rng.random() < 0.5 else kw["sensordata"]
+            rows = self.rng.choice(len(out), size=2, replace=False)
+            out[rows, -1, self.rng.integers(out.shape[-1])] = np.nan if self.rng.random() < 0.7 else np.inf
+
+    def close(self):
+        self.pool.close()
+
+
+def env_case(name: str, steps: int = 200, nan: bool = False, **env_kw):
     cfg = EnvConfig(**dict(dict(motion="walk", morph="D", num_envs=64, nthread=1, seed=3), **env_kw))
     env = ImitationEnv(cfg)
+    if nan:
+        env._pool = _NaNPool(env._pool, np.random.default_rng(9))
     h = hashlib.sha256()
     rng = np.random.default_rng(5)
     obs = env.reset(seed=11)
@@ -146,6 +166,7 @@ def main():
                  pose_reward="rotation")  # fmt: skip
         env_case("env-amp", reward="amp", episode_seconds=1.0)
         env_case("env-terrain", episode_seconds=1.0, terrain="0.5,0.3,2")
+        env_case("env-nan", episode_seconds=1.0, nan=True, max_root_drift=0.5, max_pose_error=0.15)
         train_case("ppo-mixed", dict(episode_seconds=1.0, morph=["D", "A"] * 64), {})
         train_case("ppo-limits", dict(episode_seconds=1.5, max_root_drift=0.5, max_pose_error=0.15, max_trunk_drop=0.3,
                                       pose_reward="rotation"), dict(cnp_decoupled=False, kl_target=0.01))  # fmt: skip
