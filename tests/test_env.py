@@ -76,6 +76,19 @@ def test_a_character_does_not_depend_on_its_batch():
         assert np.array_equal(ob[2:4], os_) and np.array_equal(rb[2:4], rs)
 
 
+@pytest.mark.parametrize("terrain", ["flat", "0.5,0.3,2"])
+def test_observing_some_characters_gives_their_rows_of_observing_all(terrain):
+    """After auto-resets ``step`` observes only the reset characters: bit for bit their rows."""
+    env = ImitationEnv(EnvConfig(motion="walk", num_envs=16, nthread=1, terrain=terrain))
+    env.reset(seed=1)
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        env.step(env.mean_pose() + 0.1 * rng.normal(size=(16, 28)))
+    full = env._observe(env._last_sens)
+    for ids in ([3], [0, 15], [1, 2, 5, 8, 9, 14], list(range(16))):
+        assert np.array_equal(env._observe(env._last_sens, ids=np.array(ids)), full[ids])
+
+
 def test_reference_actions_track_the_clip(walk_env):
     """PD targets = the reference pose: high reward at first (the physics and the clip agree)."""
     walk_env.reset(seed=1)
