@@ -181,11 +181,11 @@ def gaussian_log_prob(value: torch.Tensor, mu: torch.Tensor, std: float, full_sc
     ``Normal`` broadcasts a number) or ``torch.full_like(mu, std)`` (``True``, as
     :meth:`policy.MLPActor.dist`); the tensors that depend on it alone (``2 var``, ``log scale``)
     are made once per shape by a real ``Normal`` and kept."""
-    key = (tuple(mu.shape), mu.dtype, float(std), full_scale)
+    key = (tuple(mu.shape), mu.dtype, mu.device, float(std), full_scale)
     c = _LOGP_CONSTANTS.get(key)
     if c is None:
         with torch.no_grad():
-            zero = torch.zeros(mu.shape, dtype=mu.dtype)
+            zero = torch.zeros(mu.shape, dtype=mu.dtype, device=mu.device)
             d = torch.distributions.Normal(zero, torch.full_like(zero, std) if full_scale else float(std))
             c = _LOGP_CONSTANTS[key] = (2 * d.scale**2, d.scale.log())
     two_var, log_scale = c
