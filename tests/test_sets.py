@@ -143,6 +143,21 @@ def test_the_walk_morph_spec_has_40_train_and_18_test_jobs():
     assert all(j.cnp == "base/walk" and j.cnp_lambda == 0.02 for j in spec.jobs)
 
 
+def test_the_next_sets_specs_parse_into_the_jobs_their_issues_ask_for():
+    terr = sets.load_spec("walk_terrain")
+    assert len(terr.jobs) == 12 and {j.body for j in terr.jobs} == {"A"}
+    assert len({j.terrain for j in terr.jobs}) == 12 and all(j.cnp == "base/walk" for j in terr.jobs)
+    mot = sets.load_spec("motions")
+    motions = {j.motion for j in mot.jobs}
+    assert len(mot.jobs) == 40 and len(motions) == 8 and {"walk", "walk_slow", "walk_fast", "run"} <= motions
+    assert all(j.cnp == "base/tpose" and j.cnp_lambda == 0.02 and dict(j.train).get("heading") == "swing_twist"
+               and j.samples == mot.jobs[0].samples for j in mot.jobs)  # fmt: skip
+    abl = sets.load_spec("motions_ablation")
+    arms = {(j.cnp, j.cnp_lambda) for j in abl.jobs}
+    assert len(abl.jobs) == 24 and arms == {("none", 0.0), ("base/tpose", 0.0)}
+    assert {j.motion for j in abl.jobs} <= motions and abl.jobs[0].samples == mot.jobs[0].samples
+
+
 def test_ray_runner_gives_the_local_runners_policy(tmp_path):
     pytest.importorskip("ray", reason="Ray is not installed: pip install -e '.[ray]'")
     spec = tiny_spec(tmp_path)
