@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from pdlib.policyset.dataset import PolicySet
+from pdlib.policyset.pca import fit_pca
 
 CondEncoding = Literal["scalar", "onehot", "pca", "none"]
 
@@ -139,8 +140,10 @@ class OneHotCondition:
 class PCACondition:
     """The first ``k`` principal components of the training ``theta`` (k = 12, Sec. 3.3, Fig. 5).
 
-    Fitted with scikit-learn on the raw (unnormalised) ``theta`` of the training set; the scores
-    are then min-max normalised to ``[-1, 1]``. ``explained_variance_ratio`` is Fig. 5's curve.
+    Fitted by :func:`pdlib.policyset.pca.fit_pca` (the one PCA of the kit: notebooks 01 and 05
+    use it too) on the raw (unnormalised) ``theta`` of the training set; the scores are then
+    min-max normalised to ``[-1, 1]``. ``explained_variance_ratio`` is Fig. 5's curve (the first
+    ``k`` components' fractions of the set's total variance).
     """
 
     kind = "pca"
@@ -160,14 +163,12 @@ class PCACondition:
         return [f"pc{i + 1}" for i in range(self.k)]
 
     def fit(self, ps: PolicySet) -> "PCACondition":
-        from sklearn.decomposition import PCA
-
         n = len(ps)
         if self.k > min(n, ps.dim):
             raise ValueError(f"PCA with k={self.k} needs at least {self.k} training policies, got {n}: lower k")
-        pca = PCA(n_components=self.k, svd_solver="full").fit(ps.theta.astype(np.float64))
-        self.mean, self.components = pca.mean_, pca.components_  # (D,), (k, D)
-        self.explained_variance_ratio = pca.explained_variance_ratio_
+        pca = fit_pca(ps, self.k)
+        self.mean, self.components = pca.mean, pca.components  # (D,), (k, D)
+        self.explained_variance_ratio = pca.explained_variance_ratio
         self.lo, self.hi = _minmax_fit(self.scores(ps.theta))
         return self
 
