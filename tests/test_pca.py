@@ -1,0 +1,268 @@
+"""PCA of theta, cluster statistics and the targets of Figs. 3 and 5 (pdlib.policyset.pca), against
+scikit-learn and plain loops on a small synthetic cluster set; the permutation symmetry of hidden
+units (pdlib.rl.symmetry) on the compact actor and a shipped policy."""
+
+import numpy as np
+import pytest
+import torch
+
+from pdlib.policyset import pca as PC
+from pdlib.policyset.dataset import PolicySet
+from pdlib.rl import policy as P
+from pdlib.rl.symmetry import permute_hidden, random_permutations
+
+torch.set_num_threads(1)
+
+D = 60
+LAYOUT = [("w", (D,))]
+
+
+def cluster_set(sizes=(5, 5, 5, 4), spread=0.1, sep=1.0, seed=0, names=None, quality=None) -> PolicySet:
+    """Clusters of synthetic 'policies' around random centres in D dimensions, labelled by motion.
+    ``quality``: ``{motion: (fall_rate, defined, tracking_error)}`` written into each policy's meta."""
+    rng = np.random.default_rng(seed)
+    names = names or [f"m{i}" for i in range(len(sizes))]
+    centres = sep * rng.standard_normal((len(sizes), D))
+    theta = np.concatenate([c + spread * rng.standard_normal((n, D)) for c, n in zip(centres, sizes)])
+    motions = [m for m, n in zip(names, sizes) for _ in range(n)]
+    meta = []
+    for i, m in enumerate(motions):
+        fr, defined, te = (quality or {}).get(m, (0.0, True, 0.05))
+        meta.append(dict(job=f"{m}-s{i}", condition={"motion": m}, fall_rate=fr, fall_rate_defined=defined,
+                         tracking_error=te))  # fmt: skip
+    return PolicySet(theta.astype(np.float32), None, None, [x["job"] for x in meta], LAYOUT, meta=meta)
+
+
+####################################################################################################
+# PCA against scikit-learn
+####################################################################################################
+
+
+def test_pca_matches_sklearn():
+    from sklearn.decomposition import PCA
+
+    ps = cluster_set()
+    x = ps.theta.astype(np.float64)
+    ours, ref = PC.fit_pca(ps), PCA(svd_solver="full").fit(x)
+    n = len(ps)
+    assert ours.k == min(n, D)
+    assert np.allclose(ours.explained_variance, ref.explained_variance_, rtol=1e-8, atol=1e-12)
+    assert np.allclose(ours.explained_variance_ratio, ref.explained_variance_ratio_, rtol=1e-8, atol=1e-12)
+    assert np.allclose(ours.mean, ref.mean_)
+    k = n - 1  # the last component of a centred set is noise: its sign means nothing
+    sign = np.sign((ours.components[:k] * ref.components_[:k]).sum(1))
+    assert np.all(np.abs(sign) == 1)
+    assert np.allclose(ours.components[:k], sign[:, None] * ref.components_[:k], atol=1e-8)
+    # projections of the fitting set and of others, equal up to each component's sign
+    other = cluster_set(seed=1).theta
+    assert np.allclose(ours.project(ps, k), sign * ref.transform(x)[:, :k], atol=1e-8)
+    assert np.allclose(ours.project(other, k), sign * ref.transform(other.astype(np.float64))[:, :k], atol=1e-8)
+    # the sign convention: the largest |entry| of every component is positive
+    big = ours.components[np.arange(ours.k), np.abs(ours.components).argmax(1)]
+    assert np.all(big > 0)
+    # fewer components: the same first ones, ratios still of the total variance
+    two = PC.fit_pca(ps, 2)
+    assert np.allclose(two.components, ours.components[:2]) and np.allclose(two.explained_variance_ratio,
+                                                                            ours.explained_variance_ratio[:2])  # fmt: skip
+
+
+def test_cumulative_curve_and_components_for():
+    ps = cluster_set()
+    pca = PC.fit_pca(ps)
+    cum = pca.cumulative()
+    assert np.all(np.diff(cum) >= -1e-12) and np.isclose(cum[-1], 1.0)
+    for thr in (0.3, 0.5, 0.8, 0.95, 1.0):
+        c = pca.components_for(thr)
+        assert cum[c - 1] >= thr - 1e-12 and (c == 1 or cum[c - 2] < thr)
+    # 4 clusters far apart: 3 directions between their centres hold nearly all the variance
+    assert pca.components_for(0.8) <= 3
+    assert PC.fit_pca(ps, 1).components_for(0.999) is None
+    with pytest.raises(ValueError, match="fraction"):
+        pca.components_for(80)
+
+
+def test_reconstruct_inverts_project_on_the_span():
+    ps = cluster_set()
+    pca = PC.fit_pca(ps)
+    assert np.allclose(pca.reconstruct(pca.project(ps)), ps.theta, atol=1e-5)
+
+
+def test_pca_error_paths():
+    ps = cluster_set()
+    with pytest.raises(ValueError, match="at least 2 policies"):
+        PC.fit_pca(ps.subset([0]))
+    with pytest.raises(ValueError, match="lower k"):
+        PC.fit_pca(ps, len(ps) + 1)
+    pca = PC.fit_pca(ps)
+    other = PolicySet(np.zeros((3, D), np.float32), None, None, None, [("v", (D,))])
+    with pytest.raises(ValueError, match="layout"):
+        pca.project(other)
+    with pytest.raises(ValueError, match="numbers per policy"):
+        pca.project(np.zeros((2, D + 1)))
+    with pytest.raises(ValueError, match="NaN"):
+        pca.project(np.full((1, D), np.nan))
+    with pytest.raises(ValueError, match="k must be"):
+        pca.project(ps, pca.k + 1)
+
+
+####################################################################################################
+# Cluster statistics
+####################################################################################################
+
+
+@pytest.mark.parametrize("sizes,spread", [((5, 5, 5, 4), 0.1), ((3, 1, 4), 2.0), ((2, 2), 0.5)])
+def test_silhouette_matches_sklearn(sizes, spread):
+    from sklearn.metrics import silhouette_samples, silhouette_score
+
+    ps = cluster_set(sizes, spread=spread)
+    lab = PC.motion_labels(ps)
+    for k in (2, 5):
+        x = PC.fit_pca(ps, min(k, len(ps))).project(ps)
+        assert np.isclose(PC.silhouette_score(x, lab), silhouette_score(x, lab), atol=1e-10)
+        assert np.allclose(PC.silhouette_samples(x, lab), silhouette_samples(x, lab), atol=1e-10)
+
+
+def test_silhouette_tells_tight_from_mixed_clusters():
+    tight = cluster_set(spread=0.05)
+    mixed = cluster_set(spread=3.0)
+    s = lambda ps: PC.silhouette_score(PC.fit_pca(ps, 2).project(ps), PC.motion_labels(ps))  # noqa: E731
+    assert s(tight) > 0.7 > 0.2 > s(mixed)
+    with pytest.raises(ValueError, match="number of labels"):
+        PC.silhouette_score(np.zeros((4, 2)), ["a"] * 4)
+    with pytest.raises(ValueError, match="one label per row"):
+        PC.silhouette_score(np.zeros((4, 2)), ["a", "b"])
+
+
+def test_cluster_stats_against_a_loop():
+    ps = cluster_set((5, 3, 4))
+    x = PC.fit_pca(ps, 3).project(ps)
+    lab = PC.motion_labels(ps)
+    st = PC.cluster_stats(x, lab)
+    assert st.names == ["m0", "m1", "m2"] and list(st.counts) == [5, 3, 4]
+    for j, name in enumerate(st.names):
+        pts = np.array([p for p, l in zip(x, lab) if l == name])
+        mu = pts.mean(0)
+        assert np.allclose(st.means[j], mu)
+        assert np.isclose(st.spread[j], np.sqrt(np.mean([np.sum((p - mu) ** 2) for p in pts])))
+        for i in range(3):
+            assert np.isclose(st.mean_distances[j, i], np.linalg.norm(mu - st.means[i]))
+    assert np.isclose(st.silhouette, PC.silhouette_score(x, lab))
+    assert st.separation().shape == (3,) and "silhouette" in st.table()
+    assert PC.cluster_stats(x, ["a"] * len(x)).silhouette is None
+
+
+def test_distance_to_cnp_and_pairwise():
+    ps = cluster_set()
+    cnp = ps.theta[0]
+    d = PC.distance_to_cnp(ps, cnp)
+    assert d[0] == 0 and np.allclose(d, [np.linalg.norm(t.astype(np.float64) - cnp) for t in ps.theta])
+    pw = PC.pairwise_distances(ps)
+    assert np.allclose(pw[0], d, atol=1e-4) and np.allclose(pw, pw.T) and np.allclose(np.diag(pw), 0, atol=1e-4)
+    with pytest.raises(ValueError, match="numbers"):
+        PC.distance_to_cnp(ps, np.zeros(D + 1))
+    with pytest.raises(ValueError, match="layout"):  # a shipped CNP (the compact actor) vs a D = 60 set
+        PC.distance_to_cnp(ps, "base/tpose")
+
+
+def test_distance_to_cnp_of_shipped_policies():
+    walk, tpose = P.load(P.resolve("base/walk")), P.load(P.resolve("base/tpose"))
+    lay = [(n, tuple(s)) for n, s in walk.actor.layout()]
+    ps = PolicySet(np.stack([walk.theta, tpose.theta]), None, None, ["walk", "tpose"], lay)
+    d = PC.distance_to_cnp(ps, "base/tpose")
+    assert d[1] == 0 and np.isclose(d[0], np.linalg.norm(walk.theta.astype(np.float64) - tpose.theta))
+
+
+####################################################################################################
+# The targets, on synthetic sets that pass and that fail
+####################################################################################################
+
+EIGHT = ["walk", "walk_slow", "walk_fast", "run", "punch", "kick", "spin", "jump"]
+
+
+def _arms(spread_c=0.1, spread_a=3.0, quality=None):
+    c = cluster_set((5,) * 8, spread=spread_c, names=EIGHT, quality=quality)
+    four = ["walk", "walk_fast", "punch", "kick"]
+    a = cluster_set((3,) * 4, spread=spread_a, seed=2, names=four)
+    b = cluster_set((3,) * 4, spread=0.5, seed=3, names=four)
+    return c, a, b
+
+
+def test_targets_pass_on_tight_clusters():
+    rep = PC.check_targets(*_arms())
+    assert rep.passed, rep.table()
+    assert rep["silhouette, motion set, 2-D PCA"].value > 0.5
+    assert rep["silhouette gain over arm (a), same motions"].value > 0.3
+    assert rep["variance in the first 12 components"].value >= 0.8
+    assert rep["motions learnt"].value == 8
+    assert rep["silhouette, arm (b) (reported)"].passed is None
+
+
+def test_targets_fail_on_mixed_clusters_and_falls():
+    rep = PC.check_targets(*_arms(spread_c=3.0, spread_a=3.0))
+    assert not rep.passed
+    assert rep["silhouette, motion set, 2-D PCA"].passed is False
+    assert rep["silhouette gain over arm (a), same motions"].passed is False
+    # 3 motions fall too often: 5 learnt < 6; a floor motion with a small error counts as learnt
+    bad = {m: (0.5, True, 0.05) for m in ("walk", "run", "punch")}
+    rep = PC.check_targets(*_arms(quality=bad))
+    assert rep["motions learnt"].value == 5 and rep["motions learnt"].passed is False and not rep.passed
+    bad["run"] = (0.0, False, 0.05)  # floor motion: the fall rate is not defined, the error decides
+    rep = PC.check_targets(*_arms(quality=bad))
+    assert rep["motions learnt"].value == 6 and rep["motions learnt"].passed
+    bad["run"] = (0.0, False, 0.3)
+    assert PC.check_targets(*_arms(quality=bad))["motions learnt"].value == 5
+
+
+def test_targets_without_the_ablation_and_with_too_few_policies():
+    c, _, _ = _arms()
+    rep = PC.check_targets(c)
+    assert rep["silhouette gain over arm (a), same motions"].passed is None and rep.passed
+    small = cluster_set((3, 3), names=["walk", "run"])
+    rep = PC.check_targets(small, min_learnt=2)
+    assert rep["variance in the first 12 components"].passed is None  # 6 policies: no 12th component
+    with pytest.raises(ValueError, match="no motion"):
+        PC.check_targets(PolicySet(c.theta, None, None, None, LAYOUT))
+    no_metrics = [{"condition": m["condition"]} for m in c.meta]
+    with pytest.raises(ValueError, match="fall_rate"):
+        PC.check_targets(PolicySet(c.theta, None, None, None, LAYOUT, meta=no_metrics))
+
+
+####################################################################################################
+# Permutation symmetry of hidden units
+####################################################################################################
+
+
+def test_permuted_actor_acts_the_same_with_another_theta():
+    torch.manual_seed(0)
+    actor = P.CompactActor(225)
+    obs = np.random.default_rng(0).standard_normal((256, 225)).astype(np.float32)
+    perm = permute_hidden(actor, seed=1)
+    assert np.allclose(perm.act(obs), actor.act(obs), atol=1e-6)
+    dist = np.linalg.norm(perm.get_theta() - actor.get_theta())
+    assert dist > 0.5 * np.linalg.norm(actor.get_theta())  # far: comparable to the policy's own norm
+    # one layer only, or the identity
+    same = permute_hidden(actor, [np.arange(128), np.arange(32)])
+    assert np.array_equal(same.get_theta(), actor.get_theta())
+    one = permute_hidden(actor, [np.arange(128), np.random.default_rng(0).permutation(32)])
+    assert np.allclose(one.act(obs), actor.act(obs), atol=1e-6) and not np.array_equal(one.get_theta(), actor.get_theta())
+    # a consistent error: the next layer's columns not permuted changes the actions
+    broken = permute_hidden(actor, seed=1)
+    with torch.no_grad():
+        broken.pi[2].weight.copy_(actor.pi[2].weight)
+    assert not np.allclose(broken.act(obs), actor.act(obs), atol=1e-3)
+
+
+def test_permute_a_shipped_policy_and_bad_permutations():
+    pol = P.load(P.resolve("base/walk"))
+    perm = permute_hidden(pol, seed=0)
+    assert isinstance(perm, P.Policy) and perm.meta == pol.meta and perm.meta is not pol.meta
+    obs = np.random.default_rng(1).standard_normal((64, pol.actor.obs_dim)).astype(np.float32)
+    assert np.allclose(perm.actor.act(obs), pol.actor.act(obs), atol=1e-6)
+    assert np.linalg.norm(perm.theta - pol.theta) > 1.0
+    assert [len(p) for p in random_permutations(pol.actor)] == [128, 32]
+    with pytest.raises(ValueError, match="one permutation per hidden layer"):
+        permute_hidden(pol.actor, [np.arange(128)])
+    with pytest.raises(ValueError, match="each of 0..31 once"):
+        permute_hidden(pol.actor, [np.arange(128), np.zeros(32, int)])
+    with pytest.raises(TypeError):
+        permute_hidden(torch.nn.Linear(2, 2))
