@@ -266,3 +266,26 @@ def test_permute_a_shipped_policy_and_bad_permutations():
         permute_hidden(pol.actor, [np.arange(128), np.zeros(32, int)])
     with pytest.raises(TypeError):
         permute_hidden(torch.nn.Linear(2, 2))
+
+
+####################################################################################################
+# The figures of notebook 01 (the preview of shipped policies until the motion set is built)
+####################################################################################################
+
+
+def test_preview_figures_say_what_they_show(figdir):
+    from pdlib.figures import pca_figures as F, reproduce
+
+    data = F.pca_data("quick")
+    assert data.preview and "not built" in data.source and set(data.arms) == {"preview", "walk_morph"}
+    pre = data.arms["preview"]
+    assert pre.labels[: len(F.PREVIEW_BASE)] == list(F.PREVIEW_BASE) and len(pre.paths) == len(pre.ps)
+    assert all(lab.startswith("walk on ") for lab in data.arms["walk_morph"].labels)
+    for name in ("fig03", "fig05"):
+        (path,) = reproduce.make(name, "quick")
+        assert path.parent == figdir and path.stat().st_size > 10_000
+    assert {p.name for p in figdir.iterdir()} == {"fig03_pca_clusters.png", "fig05_explained_variance.png"}
+    curves = F.cnp_distance_curves(data.arms["walk_morph"])
+    assert len(curves) == len(data.arms["walk_morph"].ps) and all(np.all(np.isfinite(d)) for _, d in curves.values())
+    with pytest.raises(ValueError, match="source"):
+        F.pca_data("quick", "paper")

@@ -340,10 +340,26 @@ FIGURES: dict[str, Figure] = {
                                  measured=_measured_hard),
     "hard_motion_videos": Figure(hard_motion_videos, "", "the shipped dance_a and cartwheel beside their clips",
                                  measured=_measured_hard),
+    "fig03": Figure(lambda p: _pca_figures().fig03_pca_clusters(p), "Fig. 3", "policies of one motion, trained "
+                    "from the T-pose CNP with lambda 0.02, cluster in the first two principal components of theta",
+                    "8 DeepMimic motions x 5 seeds instead of 12 LaFan1 motions; arms (a) random init and (b) no pull "
+                    "beside; until the motion set is built, a preview of shipped policies (its title says so)",
+                    measured=lambda: _pca_figures().measured_line()),
+    "fig05": Figure(lambda p: _pca_figures().fig05_explained_variance(p), "Fig. 5", "the first 12 principal "
+                    "components hold 80 % of the variance of the motion set's theta",
+                    "one curve per arm; until the motion set is built, a preview of shipped policies"),
+    "cnp_distance": Figure(lambda p: _pca_figures().cnp_distance_figure(p), "", "the distance to the CNP during "
+                           "training, from the runs' logs: the pull keeps it bounded"),
     "fig04": Figure(fig04_compact_vs_big, "Fig. 4", "a compact policy (95 % fewer numbers) imitates as well as AMP's",
                     "tracking reward instead of AMP, 25 min on 2 cores", measured=_measured_fig04),
 }  # fmt: skip
 """Every figure any notebook or ``pdlib reproduce`` makes: notebooks call these entries too."""
+
+
+def _pca_figures():
+    from pdlib.figures import pca_figures
+
+    return pca_figures
 
 
 def _metric_figures():
@@ -389,7 +405,8 @@ def write_gallery(made: dict[str, list[Path]] | None = None) -> Path:
 
 _PREFIX = {"fig02": "fig02_", "fig09": "fig09_", "clip_videos": "clip_", "fig06": "fig06_", "fig07": "fig07_",
            "policy_videos": "walk_policies_", "training_curves": "walk_quality", "hard_motion_curves": "dance_cartwheel",
-           "hard_motion_videos": "policy_", "fig04": "fig04_"}  # fmt: skip
+           "hard_motion_videos": "policy_", "fig04": "fig04_", "fig03": "fig03_", "fig05": "fig05_",
+           "cnp_distance": "cnp_distance"}  # fmt: skip
 
 
 def _belongs(name: str, filename: str) -> bool:

@@ -392,9 +392,11 @@ def check_targets(motion_set, arm_a=None, arm_b=None, *, min_silhouette: float =
         t.append(Target("silhouette, arm (b) (reported)", sil_b, "reported", None, f"{len(arm_b)} policies"))
     pca = fit_pca(motion_set)
     cum = pca.cumulative()
-    var = float(cum[n_components - 1]) if len(cum) >= n_components else None
+    # N policies span at most N - 1 directions: with N - 1 <= 12 the first 12 hold 100 % trivially
+    var = float(cum[n_components - 1]) if len(motion_set) - 1 > n_components else None
     t.append(Target(f"variance in the first {n_components} components", var, f">= {min_variance:.0%}",
-                    None if var is None else var >= min_variance, f"N = {len(motion_set)}"))
+                    None if var is None else var >= min_variance,
+                    f"N = {len(motion_set)}" + (" (too few policies to measure)" if var is None else "")))
     for name, arm in (("motion set", motion_set), ("arm (a)", arm_a), ("arm (b)", arm_b)):
         if arm is not None and len(arm) >= 2:
             c = fit_pca(arm).components_for(min_variance)

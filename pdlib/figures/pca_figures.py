@@ -1,0 +1,317 @@
+"""Figures of the CNP and the PCA of policy weights: paper Fig. 3 (2-D PCA coloured by motion),
+Fig. 5 (cumulative explained variance) and the distance to the CNP against training time.
+
+Data: :func:`pca_data` gives the *arms* to draw. With the motion set built
+(``pdlib/data/policies/motions/manifest.json``) and the full profile: arm (c), the motion set
+itself (T-pose CNP, lambda 0.02), and, once ``motions_ablation`` is built, arms (a) (random
+initialisation, lambda 0) and (b) (T-pose start, lambda 0). Until then, and in the quick profile,
+the same code draws a **PREVIEW** made of what is shipped: the base policies trained from the
+T-pose CNP and the walk_morph policies (all walks, trained from ``base/walk``), with
+``base/walk_scratch`` (random initialisation, no CNP) projected onto the preview's components.
+Every title says which data it shows. Each arm gets its own PCA (:func:`pdlib.policyset.pca.fit_pca`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pdlib.policyset import pca as PC
+
+PREVIEW_BASE = ("tpose", "walk", "run", "dance_a", "cartwheel")
+"""the shipped base policies of the T-pose CNP lineage (tpose itself, trained from scratch, is the CNP)"""
+PREVIEW_BODIES = {"quick": ("A", "B", "C"), "full": ("A", "B", "C", "D", "E")}
+"""walk_morph bodies in the preview, per profile"""
+PREVIEW_NOTE = "PREVIEW: the motion set is not built yet; shipped policies, not the paper's data"
+
+
+@dataclass
+class Arm:
+    """One group of policies drawn in its own PCA."""
+
+    key: str
+    """short name: ``"c"``, ``"a"``, ``"b"`` (the ablation's arms), ``"preview"``, ``"walk_morph"``"""
+    title: str
+    ps: object
+    """the :class:`~pdlib.policyset.dataset.PolicySet`"""
+    labels: list[str]
+    """colour label per policy (its motion, or ``walk on B`` in the preview)"""
+    paths: list[Path]
+    """each policy's file (for videos and logs)"""
+    cnp: str | None = None
+    """the CNP the arm was trained from (for the distance to it), None: none"""
+
+    def names(self) -> list[str]:
+        return [p.stem for p in self.paths]
+
+
+@dataclass
+class PCAData:
+    arms: dict[str, Arm]
+    preview: bool
+    source: str
+    """one line naming the data, used in every title"""
+    extra: dict = field(default_factory=dict)
+    """``{arm key: [(name, theta (D,), path)]}``: policies projected onto an arm's components, not fitted"""
+
+
+def set_built(name: str) -> bool:
+    from pdlib.config import data_dir
+
+    return (data_dir() / "policies" / name / "manifest.json").is_file()
+
+
+def _quality_of(meta: dict) -> dict:
+    ev = meta.get("metrics", {}).get("eval_256x10s_seed0") or next(iter(meta.get("metrics", {}).values()), {})
+    return dict(fall_rate=ev.get("fall_rate", float("nan")), fall_rate_defined=ev.get("fall_rate_defined", True),
+                tracking_error=ev.get("tracking_error", float("nan")))  # fmt: skip
+
+
+def _files_set(paths: list[Path], labels: list[str]):
+    """A PolicySet of policy files (one layout), with each file's motion label and 256-rollout metrics."""
+    from pdlib.policyset.dataset import PolicySet
+    from pdlib.rl import policy as P
+
+    pols = [P.load(p) for p in paths]
+    lay = [(n, tuple(s)) for n, s in pols[0].actor.layout()]
+    meta = [dict(_quality_of(pol.meta), job=p.stem, file=str(p), condition={"motion": lab}, cnp=pol.meta.get("cnp"))
+            for pol, p, lab in zip(pols, paths, labels)]  # fmt: skip
+    return PolicySet(np.stack([pol.theta for pol in pols]), None, None, [p.stem for p in paths], lay, meta=meta)
+
+
+def _set_arm(key: str, title: str, ps, cnp) -> Arm:
+    paths = [Path(e["folder"]) / e["file"] for e in ps.meta]
+    return Arm(key, title, ps, PC.motion_labels(ps), paths, cnp)
+
+
+def pca_data(profile: str | None = None, source: str = "auto") -> PCAData:
+    """The arms to draw: ``source`` ``"motions"`` (the motion set and its ablation; an error if
+    not built), ``"preview"`` (shipped policies), or ``"auto"`` (the motion set when it is built
+    and the profile is full, else the preview)."""
+    from pdlib.config import get_profile
+    from pdlib.policyset import dataset
+    from pdlib.rl import policy as P
+
+    profile = get_profile(profile)
+    if source not in ("auto", "motions", "preview"):
+        raise ValueError(f"source must be 'auto', 'motions' or 'preview', got {source!r}")
+    if source == "motions" or (source == "auto" and profile == "full" and set_built("motions")):
+        c = dataset.load("motions", split=None, cond="motion")
+        arms = {"c": _set_arm("c", "(c) T-pose CNP, lambda 0.02 (the motion set)", c, "base/tpose")}
+        if set_built("motions_ablation"):
+            ab = dataset.load("motions_ablation", split=None, cond="motion")
+            a = [i for i, e in enumerate(ab.meta) if e["cnp"] == "none"]
+            b = [i for i, e in enumerate(ab.meta) if e["cnp"] != "none" and e["cnp_lambda"] == 0]
+            if a:
+                arms["a"] = _set_arm("a", "(a) random init, lambda 0", ab.subset(a), None)
+            if b:
+                arms["b"] = _set_arm("b", "(b) T-pose start, lambda 0", ab.subset(b), "base/tpose")
+        n = sum(len(x.ps) for x in arms.values())
+        src = "the motion set" + (" and its ablation" if len(arms) > 1 else " (ablation not built yet)")
+        return PCAData(arms, False, f"{src}: {n} policies")
+    base = P.shipped_policies_dir() / "base"
+    wm = P.shipped_policies_dir() / "walk_morph"
+    bodies = PREVIEW_BODIES[profile]
+    wm_paths = sorted(p for p in wm.glob("walk-*.policy") if p.stem.split("-")[1] in bodies)
+    wm_labels = [f"walk on {p.stem.split('-')[1]}" for p in wm_paths]
+    base_paths = [base / f"{n}.policy" for n in PREVIEW_BASE]
+    pre = _files_set(base_paths + wm_paths, list(PREVIEW_BASE) + wm_labels)
+    arms = {
+        "preview": Arm("preview", "shipped: T-pose CNP lineage + walk_morph", pre, list(PREVIEW_BASE) + wm_labels,
+                       base_paths + wm_paths, "base/tpose"),
+        "walk_morph": Arm("walk_morph", f"walk_morph alone: bodies {', '.join(bodies)} x seeds (CNP base/walk)",
+                          pre.subset(range(len(base_paths), len(pre))), wm_labels, wm_paths, "base/walk"),
+    }  # fmt: skip
+    scratch = P.load(base / "walk_scratch.policy")
+    extra = {"preview": [("walk_scratch (random init, no CNP; projected)", scratch.theta, base / "walk_scratch.policy")]}
+    return PCAData(arms, True, f"{PREVIEW_NOTE}: {len(pre)} policies", extra)
+
+
+####################################################################################################
+# Numbers
+####################################################################################################
+
+
+def arm_summary(arm: Arm, k: int = 2) -> dict:
+    """The arm's PCA and the statistics of its labels in the first ``k`` components."""
+    pca = PC.fit_pca(arm.ps)
+    x = pca.project(arm.ps, min(k, pca.k))
+    st = PC.cluster_stats(x, arm.labels)
+    return dict(pca=pca, scores=x, stats=st, n=len(arm.ps), c80=pca.components_for(0.8),
+                var12=float(pca.cumulative()[11]) if len(arm.ps) - 1 > 12 else None)  # fmt: skip
+
+
+def summary_lines(data: PCAData) -> list[str]:
+    out = [data.source]
+    for arm in data.arms.values():
+        s = arm_summary(arm)
+        sil = "n/a" if s["stats"].silhouette is None else f"{s['stats'].silhouette:.3f}"
+        v12 = "n/a (N <= 13: trivially 100 %)" if s["var12"] is None else f"{100 * s['var12']:.1f} %"
+        out.append(f"{arm.title}: N = {s['n']}, silhouette (2-D) {sil}, 12 PCs hold {v12}, "
+                   f"{s['c80']} PCs reach 80 %")  # fmt: skip
+    return out
+
+
+####################################################################################################
+# Fig. 3: the 2-D PCA, coloured by motion
+####################################################################################################
+
+
+def _colours(labels: list[str]) -> dict:
+    import matplotlib.pyplot as plt
+
+    names = sorted(set(labels), key=labels.index)
+    cmap = plt.get_cmap("tab10" if len(names) <= 10 else "tab20")
+    return {n: cmap(i % cmap.N) for i, n in enumerate(names)}
+
+
+def scatter_arm(ax, arm: Arm, pcs=(0, 1), extra=(), highlight: int | None = None, summary: dict | None = None):
+    """One arm's policies on principal components ``pcs`` (0-based) of its own PCA."""
+    s = summary or arm_summary(arm)
+    pca = s["pca"]
+    i, j = pcs
+    if max(i, j) >= pca.k:
+        raise ValueError(f"{arm.title} has {pca.k} components: choose pcs below that")
+    x = pca.project(arm.ps, max(i, j) + 1)
+    col = _colours(arm.labels)
+    for name, c in col.items():
+        m = np.array([lab == name for lab in arm.labels])
+        ax.scatter(x[m, i], x[m, j], s=36, color=c, label=f"{name} ({m.sum()})", edgecolor="k", linewidth=0.3)
+    for name, theta, _ in extra:
+        p = pca.project(theta[None], max(i, j) + 1)[0]
+        off = np.linalg.norm(theta - pca.reconstruct(pca.project(theta[None]))[0])  # distance to the fitted span
+        ax.scatter(p[i], p[j], marker="x", s=70, color="k", label=f"{name}, {off:.1f} off the span")
+    if highlight is not None:
+        ax.scatter(x[highlight, i], x[highlight, j], s=220, facecolor="none", edgecolor="red", linewidth=2,
+                   label=f"chosen: {arm.names()[highlight]}")  # fmt: skip
+    evr = pca.explained_variance_ratio
+    ax.set_xlabel(f"PC{i + 1} ({100 * evr[i]:.1f} %)")
+    ax.set_ylabel(f"PC{j + 1} ({100 * evr[j]:.1f} %)")
+    sil = s["stats"].silhouette
+    single = " (a label with one policy counts 0)" if (s["stats"].counts == 1).any() else ""
+    ax.set_title(f"{arm.title}\nN = {len(arm.ps)}, silhouette (2-D) = {'n/a' if sil is None else f'{sil:.2f}'}{single}",
+                 fontsize=9)  # fmt: skip
+    ax.legend(fontsize=6, loc="best")
+    return ax
+
+
+def fig03_pca_clusters(profile: str, data: PCAData | None = None) -> list[Path]:
+    """Paper Fig. 3: the first two principal components of every arm's policies, coloured by
+    motion, in ``figures/fig03_pca_clusters.png``; the title names the data (preview or the set)."""
+    import matplotlib.pyplot as plt
+
+    from pdlib.figures import plots
+
+    data = data or pca_data(profile)
+    arms = list(data.arms.values())
+    fig, axes = plt.subplots(1, len(arms), figsize=(5.2 * len(arms), 4.6), squeeze=False)
+    for ax, arm in zip(axes[0], arms):
+        scatter_arm(ax, arm, extra=data.extra.get(arm.key, ()))
+    what = "cf. paper Fig. 3" if not data.preview else "NOT paper Fig. 3's data"
+    fig.suptitle(f"2-D PCA of policy weights, coloured by motion ({what})\n{data.source}", fontsize=10,
+                 color="firebrick" if data.preview else "k")  # fmt: skip
+    fig.tight_layout()
+    path = plots.save_figure(fig, "fig03_pca_clusters")
+    plt.close(fig)
+    return [path]
+
+
+####################################################################################################
+# Fig. 5: cumulative explained variance
+####################################################################################################
+
+
+def fig05_explained_variance(profile: str, data: PCAData | None = None) -> list[Path]:
+    """Paper Fig. 5: cumulative explained variance of each arm's PCA (12 components and 80 %
+    marked), in ``figures/fig05_explained_variance.png``; the title names the data."""
+    import matplotlib.pyplot as plt
+
+    from pdlib.figures import plots
+
+    data = data or pca_data(profile)
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for arm in data.arms.values():
+        s = arm_summary(arm)
+        cum = s["pca"].cumulative()
+        ax.plot(np.arange(1, len(cum) + 1), 100 * cum, "o-", ms=3,
+                label=f"{arm.title} (N = {s['n']}; 80 % at {s['c80']} PCs)")  # fmt: skip
+    ax.axhline(80, color="grey", ls="--", lw=1)
+    ax.axvline(12, color="grey", ls=":", lw=1)
+    ax.text(12.3, 5, "12 PCs (paper)", fontsize=7, color="grey")
+    ax.set_xlabel("principal components"), ax.set_ylabel("cumulative explained variance (%)")
+    ax.set_ylim(0, 101)
+    ax.legend(fontsize=6, loc="lower right")
+    what = "cf. paper Fig. 5" if not data.preview else "NOT paper Fig. 5's data"
+    ax.set_title(f"Cumulative explained variance ({what})\n{data.source}", fontsize=9,
+                 color="firebrick" if data.preview else "k")  # fmt: skip
+    path = plots.save_figure(fig, "fig05_explained_variance")
+    plt.close(fig)
+    return [path]
+
+
+####################################################################################################
+# Distance to the CNP against training time, from the logs beside the policy files
+####################################################################################################
+
+
+def cnp_distance_curves(arm: Arm) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """``{policy name: (wall_s, cnp_dist)}`` from the ``<name>.log.csv`` beside each policy file
+    (runs without a CNP, whose log says 0, are left out)."""
+    from pdlib.rl import ppo
+
+    out = {}
+    for p in arm.paths:
+        log = p.with_name(p.stem + ".log.csv")
+        if not log.is_file():
+            continue
+        rows = ppo.load_log(log)
+        d = np.array([r["cnp_dist"] for r in rows])
+        if len(rows) and np.nanmax(d) > 0:
+            out[p.stem] = (np.array([r["wall_s"] for r in rows]), d)
+    return out
+
+
+def cnp_distance_figure(profile: str, data: PCAData | None = None) -> list[Path]:
+    """``figures/cnp_distance_vs_wall.png``: ``||theta - theta_cnp||`` of every run during training
+    (its log: the distance to the run's own CNP anchor), one panel per arm with a CNP."""
+    import matplotlib.pyplot as plt
+
+    from pdlib.figures import plots
+
+    data = data or pca_data(profile)
+    arms = [a for a in data.arms.values() if a.cnp is not None]
+    fig, axes = plt.subplots(1, max(len(arms), 1), figsize=(5.2 * max(len(arms), 1), 3.6), squeeze=False)
+    for ax, arm in zip(axes[0], arms):
+        curves = cnp_distance_curves(arm)
+        col = _colours(arm.labels)
+        seen = set()
+        for name, (t, d) in curves.items():
+            lab = arm.labels[arm.names().index(name)]
+            ax.plot(t / 60, d, color=col[lab], lw=1, label=None if lab in seen else lab)
+            seen.add(lab)
+        ax.set_xlabel("training wall time (min)"), ax.set_ylabel("||theta - theta_cnp||, own CNP (log)")
+        ax.set_title(f"{arm.title}: {len(curves)} runs", fontsize=9)
+        ax.legend(fontsize=6)
+    fig.suptitle(f"Distance to the CNP during training\n{data.source}", fontsize=10,
+                 color="firebrick" if data.preview else "k")  # fmt: skip
+    fig.tight_layout()
+    path = plots.save_figure(fig, "cnp_distance_vs_wall")
+    plt.close(fig)
+    return [path]
+
+
+####################################################################################################
+# Numbers for the gallery
+####################################################################################################
+
+
+def measured_line() -> str:
+    """What ``figures/README.md`` says under Figs. 3 and 5: the targets when the set is built,
+    else the preview's numbers."""
+    if set_built("motions"):
+        d = pca_data("full", "motions")
+        rep = PC.check_targets(d.arms["c"].ps, getattr(d.arms.get("a"), "ps", None), getattr(d.arms.get("b"), "ps", None))
+        return "; ".join(t.line().replace("  ", " ") for t in rep.targets)
+    return "; ".join(summary_lines(pca_data("full", "preview")))
