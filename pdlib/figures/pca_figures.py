@@ -41,7 +41,13 @@ class Arm:
     paths: list[Path]
     """each policy's file (for videos and logs)"""
     cnp: str | None = None
-    """the CNP the arm was trained from (for the distance to it), None: none"""
+    """the CNP most of the arm was trained from, None: none"""
+    cnps: list | None = None
+    """each policy's own CNP (a shipped name or file), None where it had none"""
+
+    def __post_init__(self):
+        if self.cnps is None:
+            self.cnps = [_cnp_name(m.get("cnp")) for m in self.ps.meta] if self.ps.meta else [self.cnp] * len(self.ps)
 
     def names(self) -> list[str]:
         return [p.stem for p in self.paths]
@@ -55,6 +61,15 @@ class PCAData:
     """one line naming the data, used in every title"""
     extra: dict = field(default_factory=dict)
     """``{arm key: [(name, theta (D,), path)]}``: policies projected onto an arm's components, not fitted"""
+
+
+def _cnp_name(v) -> str | None:
+    """A CNP as a manifest or a policy file names it (``"base/walk"``, ``"walk"``, ``"none"``) ->
+    a name :func:`pdlib.rl.policy.resolve` finds, or None."""
+    if v in (None, "", "none"):
+        return None
+    v = str(v)
+    return v if "/" in v or v.endswith(".policy") else f"base/{v}"
 
 
 def set_built(name: str) -> bool:

@@ -1,0 +1,274 @@
+"""Writes notebooks/01_cnp_regularization_pca.ipynb (kept as code so the notebook is reviewable)."""
+import nbformat as nbf
+
+cells = []
+md = lambda s: cells.append(nbf.v4.new_markdown_cell(s.strip()))
+code = lambda s, **meta: cells.append(nbf.v4.new_code_cell(s.strip(), metadata=meta))
+
+md(r"""
+# 01 · CNP regularization and the PCA clusters of policy weights
+
+Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et al., TOG 2025),
+§3.1 (common neighbour policy), §3.3 (the PCA condition), Figs. 3 and 5.
+
+**What you will learn**
+
+* why the weights of independently trained networks are not comparable as they are: reorder
+  the hidden units of a policy and you get the *same* controller at a distant point of weight
+  space (shown on a shipped walk);
+* what a common neighbour policy (CNP) is: every policy starts at the same trained weights
+  `theta_cnp` (here the T-pose) and is pulled back by `lambda * ||theta - theta_cnp||^2`,
+  `lambda = 0.02`, so policies of one motion land together;
+* how to read a PCA of policy weights: the 2-D projection coloured by motion (Fig. 3), the
+  silhouette of the labels, and the cumulative explained variance (Fig. 5) whose first 12
+  components become the motion-combination model's condition (notebook 05);
+* what the ablation separates: (a) random start, no pull; (b) T-pose start, no pull; (c) the
+  paper's T-pose start with the pull.
+
+**Time on a laptop CPU:** `quick` about 1 minute (the preview data, a 0.5 s video); `full` about
+3 minutes (all the data there is, 3 s videos). Nothing is trained here.
+
+**The paper's claim.** "Policies trained from the same motion cluster together, and are distant
+from policies representing other motions" (Fig. 3, 12 motions x 5 trainings); "the first 12
+components account for 80 % of the variation" (Fig. 5).
+
+**Which data this notebook shows.** The motion set (`pdlib/data/sets/motions.toml`: walk,
+walk_slow, walk_fast, run, punch, kick, spin, jump x 5 seeds from the T-pose CNP) and its ablation
+(`motions_ablation.toml`) are specified but may not be built yet. When the motion set's manifest
+exists, the `full` profile draws it; until then, and always in `quick`, the same code draws a
+**preview** made of shipped policies (the base policies trained from the T-pose CNP, and walks
+on bodies A-E from `walk_morph`), and every title says so. The preview is not Fig. 3: it has one
+policy per motion, so it cannot show motion clusters.
+""")
+code(r"""
+import os
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
+
+import time
+import numpy as np
+import matplotlib.pyplot as plt
+import torch
+from IPython.display import Image, display
+
+import pdlib
+from pdlib.rl import policy as P
+from pdlib.rl.symmetry import permute_hidden
+from pdlib.policyset import pca as PC
+from pdlib.figures import pca_figures as F, reproduce
+from pdlib.sim import render
+
+torch.manual_seed(0)
+np.random.seed(0)
+T0 = time.time()
+""")
+code(r"""
+PROFILE = os.environ.get("PDLIB_PROFILE", "full")
+SOURCE = "auto"  # "auto": the motion set when built and PROFILE is full, else the preview; or "preview", "motions"
+""", tags=["parameters"])
+md(r"""
+## 1. Why weight space needs a common neighbour
+
+The compact actor maps 225 observation numbers through 128 and 32 ReLU units to 28 PD targets.
+Number the hidden units differently -- permute the rows of a layer's weight and bias and, with
+the same permutation, the columns of the next layer's weight -- and every action stays the same.
+There are 128! x 32! such orderings. Two trainings from independent random starts have no reason
+to pick the same one, so the straight-line distance between their `theta`s says little about how
+different their motions are, and a diffusion model would have to learn every ordering at once.
+`pdlib.rl.symmetry.permute_hidden` does it to the shipped walk:
+""")
+code(r"""
+walk = P.load(P.resolve("base/walk"))
+perm = permute_hidden(walk, seed=0)
+obs = np.random.default_rng(0).standard_normal((1000, walk.actor.obs_dim)).astype(np.float32)
+gap = np.abs(perm.actor.act(obs) - walk.actor.act(obs)).max()
+print(f"largest action difference over 1000 random observations: {gap:.1e} rad")
+
+def dist(a, b):
+    return float(np.linalg.norm(a.theta.astype(np.float64) - b.theta))
+
+load = lambda name: P.load(P.resolve(name))
+wm = P.shipped_policies_dir() / "walk_morph"
+seeds = [P.load(wm / f"walk-A-s{s}.policy") for s in range(4)]
+rows = {
+    "walk vs the same walk, hidden units permuted": dist(walk, perm),
+    "walk vs walk_scratch (independent random start, no CNP)": dist(walk, load("base/walk_scratch")),
+    "walk vs its CNP, the T-pose": dist(walk, load("base/tpose")),
+    "walk vs run (both from the T-pose CNP)": dist(walk, load("base/run")),
+    "walk on A, seed 0 vs seed 1..3 (CNP base/walk), mean": float(np.mean([dist(seeds[0], s) for s in seeds[1:]])),
+    "norm of the walk's theta itself": float(np.linalg.norm(walk.theta)),
+}
+fig, ax = plt.subplots(figsize=(9, 2.8))
+ax.barh(list(rows)[::-1], list(rows.values())[::-1], color=["C7", "C2", "C0", "C0", "C1", "C3"][::-1])
+ax.set_xlabel("||theta_1 - theta_2||"); ax.set_title("distances in weight space (shipped policies)")
+plt.show()
+for k, v in rows.items():
+    print(f"{v:7.2f}  {k}")
+""")
+md(r"""
+**Reading it.** The permuted walk *is* the walk, yet it sits further from it than any two
+different trained policies here. Policies that share a CNP inherit its ordering of hidden
+units: independent trainings of the walk on one body from `base/walk` end about 3 apart, a
+fraction of their distance to anything else. That shared ordering, kept by the pull of `lambda`,
+is what makes a PCA of weights -- a linear, ordering-sensitive view -- meaningful at all.
+""")
+md(r"""
+## 2. The data
+
+`pdlib.figures.pca_figures.pca_data` picks the arms: with the motion set built, arm (c) (the set
+itself) and, if built, arms (a) and (b) of `motions_ablation`; otherwise the preview. Each arm
+gets its own PCA (`pdlib.policyset.pca.fit_pca`, the same PCA the motion-combination model's
+condition uses). The table gives every motion's 256-rollout evaluation from the manifest (or
+from the policy files in the preview); a motion whose median fall rate is above 20 % is marked
+as poorly converged (the paper's Painful and Old were too); floor motions are judged by their
+tracking error.
+""")
+code(r"""
+data = F.pca_data(PROFILE, SOURCE)
+print(data.source)
+for arm in data.arms.values():
+    print(f"\n{arm.title}")
+    for motion, q in PC.motion_quality(arm.ps).items():
+        flag = "" if q["ok"] else "   <- poorly converged"
+        print(f"  {motion:14s} n={q['n']:2d}  median falls {100 * q['median_fall_rate']:5.1f} %  "
+              f"median tracking error {q['median_tracking_error']:.3f} m  (judged by {q['judged_by']}){flag}")
+""")
+md(r"""
+## 3. Paper Fig. 3: the first two principal components
+
+The registry entry `fig03` (`pdlib reproduce --only fig03`) draws every arm in its own 2-D PCA,
+coloured by motion, into `figures/fig03_pca_clusters.png`. The **silhouette** of the labels
+summarises a panel: for every policy, `(b - a) / max(a, b)` with `a` its mean distance to its
+own cluster and `b` to the nearest other cluster; 1 is tight, far-apart clusters, 0 overlap.
+""")
+code(r"""
+(path,) = reproduce.make("fig03", PROFILE)
+display(Image(filename=str(path)))
+for arm in data.arms.values():
+    s = F.arm_summary(arm)
+    print(f"\n{arm.title}\n{s['stats'].table()}")
+""")
+md(r"""
+**Honest reading of the preview** (measured when this notebook was written; the cell above
+prints the numbers of your run). In the first panel the five base motions lie far apart and the
+walk_morph walks form one tight group next to `base/walk`, their CNP; the walk from scratch,
+projected onto the preview's components, lands near the T-pose in the plane but about 9 away
+from the span of *all* the preview's components: most of it lies in directions no policy of the
+CNP lineage uses. In the second panel the
+walks on bodies A-E do **not** separate by body (silhouette about 0): the seeds' differences
+(about 3 apart) are as large as the bodies'. Fig. 3's claim is about motions, which the
+preview cannot test; the motion set will.
+""")
+md(r"""
+## 4. Paper Fig. 5: how many components hold the variance
+
+`N` policies span at most `N - 1` directions, so the curve always reaches 100 % at `N - 1`
+components; the paper's 12 components are a statement about 60 policies. Read the curves with
+each arm's `N` in mind.
+""")
+code(r"""
+(path,) = reproduce.make("fig05", PROFILE)
+display(Image(filename=str(path)))
+print("\n".join(F.summary_lines(data)))
+""")
+md(r"""
+## 5. The targets
+
+`pdlib.policyset.pca.check_targets` computes the issue's targets from the sets: silhouette of the
+motion set's labels in 2-D >= 0.5 and >= 0.3 above arm (a) on the same motions (arm (b)
+reported); 12 components >= 80 % of the variance (and how many reach 80 % on each arm); at least
+6 motions learnt (median falls <= 20 %). On the preview these numbers are computed by the same
+code but are **not** the targets' data.
+""")
+code(r"""
+c = data.arms.get("c", data.arms["preview"] if data.preview else None)
+report = PC.check_targets(c.ps, getattr(data.arms.get("a"), "ps", None), getattr(data.arms.get("b"), "ps", None),
+                          min_learnt=6)
+print(("PREVIEW, not the motion set: " if data.preview else "") + ("all measured targets pass" if report.passed else "not all targets pass"))
+print(report.table())
+""")
+md(r"""
+## 6. Explore: arm, components, and a policy's motion
+
+Choose an arm, a pair of principal components and a policy: the panel redraws with that
+policy circled and plays its rollout (left) beside its reference clip (right), from the same
+start frame.
+""")
+code(r"""
+from ipywidgets import Dropdown
+from pdlib.figures.widgets import interact_view
+
+seconds = 0.5 if PROFILE == "quick" else 3.0
+summaries = {k: F.arm_summary(a) for k, a in data.arms.items()}
+pairs = {f"PC{i + 1} / PC{j + 1}": (i, j) for i, j in [(0, 1), (0, 2), (1, 2), (2, 3)]}
+
+def explore(arm="", pcs="PC1 / PC2", policy=""):
+    a = data.arms[arm]
+    names = a.names()
+    idx = names.index(policy) if policy in names else 0
+    fig, ax = plt.subplots(figsize=(6, 4.4))
+    F.scatter_arm(ax, a, pairs[pcs], data.extra.get(arm, ()), highlight=idx, summary=summaries[arm])
+    plt.show()
+    pol = P.load(a.paths[idx])
+    q = a.ps.meta[idx]
+    print(f"{names[idx]} ({a.labels[idx]}): {100 * q['fall_rate']:.1f} % falls, {q['tracking_error']:.3f} m "
+          f"(256 rollouts); distance to its CNP ({a.cnps[idx]}): "
+          f"{PC.distance_to_cnp(a.ps.theta[idx], a.cnps[idx])[0] if a.cnps[idx] else float('nan'):.2f}")
+    render.show_video(render.policy_video(pol, seconds=seconds, seed=0), fps=30, title=names[idx])
+
+arm_menu = Dropdown(options=[(a.title, k) for k, a in data.arms.items()], value=next(iter(data.arms)))
+policy_menu = Dropdown(options=data.arms[arm_menu.value].names())
+arm_menu.observe(lambda ch: setattr(policy_menu, "options", data.arms[ch["new"]].names()), names="value")
+interact_view(explore, arm=arm_menu, pcs=Dropdown(options=list(pairs), value="PC1 / PC2"), policy=policy_menu)
+""")
+md(r"""
+## 7. Distance to the CNP during training
+
+Every run logs `cnp_dist = ||theta - theta_cnp||` (`pdlib.rl.ppo`); the logs sit beside the
+policy files (`*.log.csv`). Without the pull the distance would keep growing with training;
+with `lambda = 0.02` it flattens (dance_a and the cartwheel, trained for hours, level off near 10
+and 8). The log measures the distance to the run's *anchor*: the CNP with its output bias moved
+to the clip's mean pose (the first step of a run from a CNP trained on another clip, such as the
+T-pose), so for those runs the final log value differs from the distance to the CNP file; for
+the walk_morph runs (CNP: the walk itself) the two agree.
+""")
+code(r"""
+(path,) = reproduce.make("cnp_distance", PROFILE)
+display(Image(filename=str(path)))
+arm = next(a for a in data.arms.values() if a.cnp is not None)
+curves = F.cnp_distance_curves(arm)
+for name, (t, d) in list(curves.items())[:6]:
+    i = arm.names().index(name)
+    now = PC.distance_to_cnp(arm.ps.theta[i], arm.cnps[i])[0]
+    print(f"{name:14s} {t[-1] / 60:6.1f} min: log {d[-1]:.2f}, to the CNP file ({arm.cnps[i]}) {now:.2f}")
+print(f"\nnotebook ran in {time.time() - T0:.0f} s ({PROFILE} profile)")
+""")
+md(r"""
+## Summary
+
+* Hidden-unit permutations make many weight vectors one controller: the permuted walk acts
+  identically to 1e-6 and lies further from the walk than the run does. Independent trainings
+  from random starts are therefore not comparable point by point.
+* A CNP gives all policies one start and, with `lambda * ||theta - theta_cnp||^2`, one ordering:
+  policies of the lineage stay within a bounded distance of it (Section 7), and PCA of their
+  weights becomes a meaningful map (Fig. 3), whose first components are the continuous motion
+  condition of Sec. 3.3 (Fig. 5).
+* `pdlib.policyset.pca` holds the one PCA, the silhouette and cluster statistics and the
+  targets; `pdlib reproduce --only fig03 fig05` redraws the figures. Until the motion set is built
+  the figures are a labelled preview, and the preview shows something the paper does not: walks
+  on five bodies from one CNP do not separate by body in 2-D; the seed matters as much.
+
+## Exercises
+
+1. Align before comparing: match the hidden units of `base/walk_scratch` to those of `base/walk`
+   (e.g. `scipy.optimize.linear_sum_assignment` on the first layer's weight rows), apply it with
+   `permute_hidden`, and measure the distance again. How much of the 11 between them was the
+   ordering?
+2. Project the walk_morph policies onto the components of the preview and find the direction in
+   which body D (long legs) differs from A. Is it among the first ten components?
+3. Once the motion set is built, refit the PCA without walk_slow and walk_fast. Does the
+   silhouette of the remaining motions go up, and do fewer components reach 80 %?
+""")
+
+nb = nbf.v4.new_notebook(cells=cells, metadata={"kernelspec": {"name": "python3", "display_name": "Python 3"}})
+nbf.write(nb, "notebooks/01_cnp_regularization_pca.ipynb")
+print("wrote notebooks/01_cnp_regularization_pca.ipynb")
