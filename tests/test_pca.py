@@ -289,3 +289,18 @@ def test_preview_figures_say_what_they_show(figdir):
     assert len(curves) == len(data.arms["walk_morph"].ps) and all(np.all(np.isfinite(d)) for _, d in curves.values())
     with pytest.raises(ValueError, match="source"):
         F.pca_data("quick", "paper")
+
+
+def test_a_built_set_becomes_an_arm_and_an_unbuilt_one_says_so():
+    from pdlib.figures import pca_figures as F
+    from pdlib.policyset import dataset
+
+    wm = dataset.load("walk_morph", split=None)
+    arm = F._set_arm("c", "walk_morph as an arm", wm, "base/walk")
+    assert arm.labels == ["walk"] * len(wm) and all(p.is_file() for p in arm.paths)
+    assert set(arm.cnps) == {"base/walk"} and np.allclose(PC.distance_to_cnp(wm, arm.cnps[0])[:1],
+                                                          PC.distance_to_cnp(wm.theta[:1], "base/walk"))  # fmt: skip
+    assert F._cnp_name("tpose") == "base/tpose" and F._cnp_name("none") is None
+    if not F.set_built("motions"):
+        with pytest.raises(FileNotFoundError, match="pdlib set build motions"):
+            F.pca_data("quick", "motions")
