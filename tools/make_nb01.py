@@ -25,8 +25,9 @@ Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et 
 * what the ablation separates: (a) random start, no pull; (b) T-pose start, no pull; (c) the
   paper's T-pose start with the pull.
 
-**Time on a laptop CPU:** `quick` about 1 minute (the preview data, a 0.5 s video); `full` about
-3 minutes (all the data there is, 3 s videos). Nothing is trained here.
+**Time on a laptop CPU:** `quick` under a minute (the preview data, a 0.5 s video; 30 s measured
+on a busy 2-core machine); `full` about 1-2 minutes (all the data there is, 3 s videos; 72 s
+measured there). Nothing is trained here.
 
 **The paper's claim.** "Policies trained from the same motion cluster together, and are distant
 from policies representing other motions" (Fig. 3, 12 motions x 5 trainings); "the first 12

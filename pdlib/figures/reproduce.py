@@ -349,7 +349,7 @@ FIGURES: dict[str, Figure] = {
                     "components hold 80 % of the variance of the motion set's theta",
                     "one curve per arm; until the motion set is built, a preview of shipped policies"),
     "cnp_distance": Figure(lambda p: _pca_figures().cnp_distance_figure(p), "", "the distance to the CNP during "
-                           "training, from the runs' logs: the pull keeps it bounded"),
+                           "training, from the runs' logs (arm (b), lambda 0, shows what the pull changes)"),
     "fig04": Figure(fig04_compact_vs_big, "Fig. 4", "a compact policy (95 % fewer numbers) imitates as well as AMP's",
                     "tracking reward instead of AMP, 25 min on 2 cores", measured=_measured_fig04),
 }  # fmt: skip
