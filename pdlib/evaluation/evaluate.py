@@ -120,6 +120,19 @@ def fall_rate_by_phase(fell: np.ndarray, start_phase: np.ndarray, bins: int = 10
     return [float(fell[k == b].mean()) if np.any(k == b) else None for b in range(bins)]
 
 
+def rollout_clouds(rec: dict, morph) -> tuple[list[int], list[np.ndarray], list[np.ndarray]]:
+    """``(keep, sims, refs)``: the cube point clouds (T_i, 120, 3) of the recorded rollouts
+    (:func:`rollouts` with ``record=True``) that lived at least 2 steps (their indices ``keep``),
+    and of the reference over the same time span from the same start (the DTW protocol of
+    :func:`rollouts`). ``morph``: the body the rollouts ran on."""
+    centres = M.cube_centres(morph)
+    keep = [i for i, p in enumerate(rec["sim_pos"]) if len(p) >= 2]
+    sims = [M.point_cloud_from_poses(rec["sim_pos"][i], rec["sim_quat"][i], centres) for i in keep]
+    refs = [M.point_cloud_from_poses(rec["ref_pos"][i][: len(rec["sim_pos"][i])],
+                                     rec["ref_quat"][i][: len(rec["sim_pos"][i])], centres) for i in keep]  # fmt: skip
+    return keep, sims, refs
+
+
 FMD_STRIDE = 17  # frames between the simulated windows pooled for FMD (window K = 34)
 
 
@@ -127,11 +140,7 @@ def _motion_metrics(pol: P.Policy, rec: dict, env_overrides: dict, fell: np.ndar
     """DTW per rollout (against the reference over the same span) and the pooled FMD, from
     recorded body trajectories."""
     cfg = env_config_for(pol, **env_overrides)
-    centres = M.cube_centres(cfg.morph)
-    keep = [i for i, p in enumerate(rec["sim_pos"]) if len(p) >= 2]
-    sims = [M.point_cloud_from_poses(rec["sim_pos"][i], rec["sim_quat"][i], centres) for i in keep]
-    refs = [M.point_cloud_from_poses(rec["ref_pos"][i][: len(rec["sim_pos"][i])],
-                                     rec["ref_quat"][i][: len(rec["sim_pos"][i])], centres) for i in keep]  # fmt: skip
+    keep, sims, refs = rollout_clouds(rec, cfg.morph)
     dtw = np.full(len(rec["sim_pos"]), np.nan)
     dtw[keep] = Mx.dtw_distance_batch(sims, refs)
     enc = F.load_encoder()
