@@ -36,6 +36,8 @@ KIND_STYLE = {  # policy kind -> (label, colour)
     "generated": ("generated (DM)", "#e6862e"),
     "rl": ("RL-trained", "#3b75af"),
     "default": ("default (naive)", "#9a9a9a"),
+    "nearest": ("nearest training body", "#59a14f"),
+    "linear": ("linear regression", "#b07aa1"),
 }
 METRIC_LABELS = {"dtw": ("DTW", "cm", 100.0), "fmd": ("FMD", "", 1.0), "fall": ("fall rate", "%", 100.0)}
 
@@ -52,7 +54,7 @@ def _wilson(k: float, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def metric_boxes(results: dict, metrics=("dtw", "fmd", "fall"), kinds=None, title: str | None = None,
-                 figsize=None):  # fmt: skip
+                 figsize=None, stacked: bool = False):  # fmt: skip
     """Box plots of DTW, FMD and fall rate per policy kind, one panel per metric (paper Figs. 8, 11).
 
     ``results``: ``{kind: {metric: (R,) per-rollout values}}`` for one test condition (as
@@ -60,7 +62,9 @@ def metric_boxes(results: dict, metrics=("dtw", "fmd", "fall"), kinds=None, titl
     several (e.g. the A+X characters of Fig. 11), grouped along the x axis. DTW is drawn in
     centimetres, FMD as is. A per-rollout fall is 0 or 1, so its box would say nothing: the
     fall panel shows the fall rate in % as a bar with its 95 % Wilson interval and ``falls/R``.
-    NaN values (e.g. FMD of a rollout shorter than a window) are left out. Returns the figure.
+    NaN values (e.g. FMD of a rollout shorter than a window) are left out. ``stacked``: one
+    panel per row (paper Fig. 11's layout, for many conditions) instead of side by side.
+    Returns the figure.
     """
     import matplotlib.pyplot as plt
     import numpy as np
@@ -72,8 +76,13 @@ def metric_boxes(results: dict, metrics=("dtw", "fmd", "fall"), kinds=None, titl
     groups = results if nested else {"": results}
     kinds = list(kinds) if kinds is not None else list(dict.fromkeys(k for g in groups.values() for k in g))
     nk = len(kinds)
-    fig, axes = plt.subplots(1, len(metrics), figsize=figsize or (4.2 * len(metrics), 3.6), squeeze=False)
-    axes = axes[0]
+    if stacked:
+        fig, axes = plt.subplots(len(metrics), 1, figsize=figsize or (max(6.0, 0.35 * nk * len(groups) + 2), 2.6 * len(metrics)),
+                                 squeeze=False)  # fmt: skip
+        axes = axes[:, 0]
+    else:
+        fig, axes = plt.subplots(1, len(metrics), figsize=figsize or (4.2 * len(metrics), 3.6), squeeze=False)
+        axes = axes[0]
     width = 0.8 / nk
     for ax, metric in zip(axes, metrics):
         name, unit, scale = METRIC_LABELS.get(metric, (metric, "", 1.0))
