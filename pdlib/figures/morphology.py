@@ -1,0 +1,578 @@
+"""Generated policies for bodies never trained on, measured (paper Sec. 5.1, Figs. 10 and 11).
+
+The question of the paper's headline: a diffusion model trained on the policies of ten bodies
+(``walk_morph``'s train split, 4 seeds each) generates, for a body it has never seen, a policy
+that walks about as well as one trained by RL for that body, where the default policy run
+unchanged on that body falls. This module measures it, method against method:
+
+* ``generated``: DDIM sample of the morphology model (:func:`pdlib.diffusion.generate.sample_policy`);
+* ``rl``: the set's RL-trained test policy for that body (the spec's test split);
+* ``default``: the naive baseline, the set's CNP (``base/walk``) run unchanged on that body;
+* ``nearest``: the policy of the nearest training body (:func:`pdlib.diffusion.baselines.nearest`);
+* ``linear``: least squares of theta on the 10 body scalars
+  (:class:`pdlib.diffusion.baselines.LinearRegression`), fitted on the model's training policies.
+
+Each runs ``rollouts`` seeded rollouts (:func:`pdlib.evaluation.evaluate.rollouts`), scored per
+rollout by DTW against the retargeted reference over the same span and by FMD against the clip
+(:func:`pdlib.evaluation.evaluate.compare_policies`), and the falls. :func:`compare_methods`
+returns plain JSON types and can cache them; :func:`summary_table` and :func:`target_check`
+compute the numbers the issue asks for (never typed in); :func:`fig11` draws the boxes and
+:func:`fig10` films the naive policy against the generated one beside the reference.
+
+A test body whose RL policy is not built yet is measured without ``rl`` and the result says so
+(``skipped``); nothing else changes when the set is complete.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pdlib.config import atomic_path, get_profile
+
+SET = "walk_morph"
+METHODS = ("generated", "rl", "default", "nearest", "linear")
+"""the methods compared on each test body, in the order the figures show them"""
+SAMPLE_METHOD = {"generated": "diffusion", "nearest": "nearest", "linear": "linear"}
+"""methods made from the model's training policies -> ``generate.sample_policy``'s ``method``"""
+FIG10_BODIES = ("A+D", "A+J")  # where base/walk falls most on the midpoints (issue 17: 78 % and 81 %)
+
+
+####################################################################################################
+# The test bodies of a set
+####################################################################################################
+
+
+@dataclass(frozen=True)
+class HeldOutBody:
+    """One body of a set's test split and its RL-trained reference policy (if built)."""
+
+    body: str
+    """the body in the kit's body syntax (``"A+D"``, ``"A+3D"``)"""
+    job: str
+    """the job's name in the set (its file is ``<job>.policy``)"""
+    file: str | None
+    """the RL policy file, None while the job is not built"""
+    sha256: str | None
+    """the file's SHA-256 from the manifest"""
+
+
+def _spec_and_folder(set_name):
+    from pdlib.policyset.builder import load_spec, read_manifest
+
+    spec = load_spec(set_name)
+    folder = spec.default_out()
+    return spec, folder, read_manifest(folder, spec)
+
+
+def set_test_bodies(set_name=SET) -> list[HeldOutBody]:
+    """The bodies of the spec's test split, in the spec's order (one per body: the lowest seed)."""
+    spec, folder, man = _spec_and_folder(set_name)
+    out, seen = [], set()
+    for j in spec.jobs:
+        if j.split != "test" or j.body in seen:
+            continue
+        seen.add(j.body)
+        e = man["jobs"].get(j.name)
+        present = e is not None and (folder / e["file"]).is_file()
+        out.append(HeldOutBody(j.body, j.name, str(folder / e["file"]) if present else None, e["sha256"] if present else None))
+    if not out:
+        raise ValueError(f"set {spec.name} has no test split: add a [[group]] with split = \"test\" to {spec.path}")
+    return out
+
+
+####################################################################################################
+# The morphology model
+####################################################################################################
+
+
+def one_per_body(ps):
+    """The lowest-seed policy of each training body (the quick profile's "few policies")."""
+    seen, idx = set(), []
+    for i, m in enumerate(ps.meta):
+        body = m.get("condition", {}).get("body", ps.labels[i])
+        if body not in seen:
+            seen.add(body)
+            idx.append(i)
+    return ps.subset(idx)
+
+
+def _fingerprint(ps) -> list:
+    return sorted((label, (m or {}).get("sha256")) for label, m in zip(ps.labels, ps.meta or [None] * len(ps)))
+
+
+def morphology_model(profile: str | None = None, set_name=SET, out_dir=None, retrain: bool = False,
+                     progress: bool = True, log=print, **overrides):  # fmt: skip
+    """The DiT conditioned on the 10 body scalars, trained on the set's train split (10 % held out
+    for validation, paper Table 1), as a :class:`~pdlib.diffusion.dm.PolicyDiffusion`.
+
+    ``quick``: the tiny DiT, 150 steps, one policy per training body; ``full``: the small DiT on
+    every training policy until the validation loss plateaus (``dm.TrainConfig.for_profile``;
+    ``overrides`` change any field). With ``out_dir``, a checkpoint there made with the same
+    config from the same policy files (names and SHA-256) is loaded instead of retrained
+    (``retrain`` forces training); the model then carries ``checkpoint_sha256``."""
+    from pdlib.diffusion import dm, generate
+    from pdlib.policyset import dataset as policyset
+
+    profile = get_profile(profile)
+    ps = policyset.load(set_name, split="train", cond="morph")
+    if profile == "quick":
+        ps = one_per_body(ps)
+    cfg = dm.TrainConfig.for_profile(profile, cond="scalar", **overrides)
+    ckpt = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
+    if ckpt is not None and ckpt.is_file() and not retrain:
+        pd = generate.load_model(ckpt)
+        have = _fingerprint(pd.train_set) + (_fingerprint(pd.val_set) if pd.val_set is not None else [])
+        if pd.cfg.state() == cfg.state() and sorted(have) == _fingerprint(ps):
+            if log:
+                log(f"morphology model: loaded {ckpt} (step {pd.step}, {len(pd.train_set)} + "
+                    f"{len(pd.val_set) if pd.val_set else 0} policies)")  # fmt: skip
+            return pd
+        if log:
+            log(f"morphology model: {ckpt} was made from other policies or settings: training again")
+    pd = dm.train(ps, cfg, out_dir=out_dir, progress=progress, log=log)
+    return generate.load_model(ckpt) if ckpt is not None else pd
+
+
+def _as_model(model):
+    """A PolicyDiffusion as is, or one loaded from a checkpoint or run folder."""
+    from pdlib.diffusion import generate
+    from pdlib.diffusion.dm import PolicyDiffusion
+
+    return model if isinstance(model, PolicyDiffusion) else generate.load_model(model)
+
+
+def model_checksum(pd) -> str:
+    """The checkpoint file's SHA-256 (``generate.load_model`` sets it), else a SHA-256 of the EMA
+    weights, the step and the training policies' names (a model trained in memory)."""
+    sha = getattr(pd, "checkpoint_sha256", None)
+    if sha:
+        return sha
+    h = hashlib.sha256()
+    for k, v in sorted(pd.ema.state_dict().items()):
+        h.update(k.encode())
+        h.update(v.detach().cpu().numpy().tobytes())
+    h.update(json.dumps([pd.step, pd.train_set.labels]).encode())
+    return "mem-" + h.hexdigest()
+
+
+####################################################################################################
+# Comparing the methods on the test bodies
+####################################################################################################
+
+
+@dataclass
+class CompareConfig:
+    """How :func:`compare_methods` measures each (test body, method)."""
+
+    rollouts: int = 200
+    """seeded rollouts per body and method (paper Fig. 11: 200 replays)"""
+    seconds: float = 10.0
+    """length of a rollout, seconds (the set's evaluation: 10 s)"""
+    seed: int = 0
+    """seed of the rollouts (start frames and start noise); the same for every method"""
+    sample_seed: int = 0
+    """DDIM seed of the generated policy"""
+    ddim_steps: int = 50
+    """DDIM steps of the generated policy"""
+    fmd_stride: int = 1
+    """frames between the windows of one rollout's FMD (1: every window; 2 halves the FMD time)"""
+    bodies: tuple | None = None
+    """test bodies to measure (None: the whole test split, 18 for walk_morph)"""
+    methods: tuple = METHODS
+    """methods to compare, a subset of :data:`METHODS`"""
+
+    @classmethod
+    def for_profile(cls, profile: str | None = None, **overrides) -> "CompareConfig":
+        """``full``: 200 rollouts of 10 s on every test body; ``quick``: 16 rollouts of 4 s on
+        A+D and A+J, FMD every second window."""
+        profile = get_profile(profile)
+        base = dict(rollouts=16, seconds=4.0, fmd_stride=2, bodies=FIG10_BODIES) if profile == "quick" else {}
+        base.update(overrides)
+        return cls(**base)
+
+    def __post_init__(self):
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad:
+            raise ValueError(f"unknown methods {bad}: choose from {METHODS}")
+        if self.rollouts < 1 or not self.seconds > 0 or self.fmd_stride < 1:
+            raise ValueError(f"rollouts >= 1, seconds > 0 and fmd_stride >= 1, got {self.rollouts}, {self.seconds}, "
+                             f"{self.fmd_stride}")  # fmt: skip
+        if self.bodies is not None:
+            self.bodies = tuple(self.bodies)
+        self.methods = tuple(self.methods)
+
+
+class MissingPolicy(LookupError):
+    """A method has no policy for a body (the set's RL test policy is not built yet)."""
+
+
+def method_policy(method: str, tb: HeldOutBody, model, cfg: CompareConfig, cnp: str):
+    """``(policy, env_overrides)`` of ``method`` for test body ``tb``; :class:`MissingPolicy` with
+    a message naming the job and the command that builds it when the RL policy is missing."""
+    from pdlib.diffusion import generate
+    from pdlib.rl import policy as P
+
+    if method == "rl":
+        if tb.file is None:
+            raise MissingPolicy(f"the RL test policy {tb.job} for {tb.body} is not built yet (pdlib set build "
+                                f"walk_morph): method 'rl' skipped for {tb.body}")  # fmt: skip
+        return P.load(tb.file), {}
+    if method == "default":
+        return P.load(P.resolve(cnp)), {"morph": tb.body}  # the CNP on another body, unchanged
+    return generate.sample_policy(model, tb.body, seed=cfg.sample_seed, ddim_steps=cfg.ddim_steps,
+                                  method=SAMPLE_METHOD[method], name=f"{method}-{tb.body}"), {}  # fmt: skip
+
+
+def _plain(a) -> list:
+    """Floats (NaN -> None) for JSON."""
+    return [None if not np.isfinite(x) else round(float(x), 6) for x in np.asarray(a, float).reshape(-1)]
+
+
+def measure(pol, cfg: CompareConfig, encoder=None, fmd_refs: dict | None = None, **env_overrides) -> dict:
+    """Per-rollout ``dtw`` (metres), ``fmd``, ``fall`` (0/1) and ``seconds`` survived of ``pol``
+    over ``cfg.rollouts`` seeded rollouts, plus ``fall_rate`` and ``wall_s``; plain JSON types
+    (NaN as None: a rollout shorter than the FMD window, or one that fell at once)."""
+    from pdlib.body import motion as M
+    from pdlib.evaluation import evaluate as E
+    from pdlib.evaluation import fmd as F
+
+    t0 = time.perf_counter()
+    encoder = encoder or F.load_encoder()
+    res = E.rollouts(pol, n=cfg.rollouts, seconds=cfg.seconds, seed=cfg.seed, record=True, **env_overrides)
+    ecfg = E.env_config_for(pol, **env_overrides)
+    keep, sims, refs = E.rollout_clouds(res, ecfg.morph)
+    key = (ecfg.motion, ecfg.morph)
+    fmd_refs = {} if fmd_refs is None else fmd_refs  # one clip cloud per (motion, body)
+    if key not in fmd_refs:
+        fmd_refs[key] = F.clip_cloud(M.load_clip(ecfg.motion), ecfg.morph)
+    dtw, fmd_v = np.full(cfg.rollouts, np.nan), np.full(cfg.rollouts, np.nan)
+    if keep:
+        out = E.compare_policies({"m": E.as_rollouts(sims, res["fell"][keep])}, {"m": refs}, encoder=encoder,
+                                 fmd_ref=fmd_refs[key], fmd_stride=cfg.fmd_stride)["m"]  # fmt: skip
+        dtw[keep], fmd_v[keep] = out["dtw"], out["fmd"]
+    return dict(dtw=_plain(dtw), fmd=_plain(fmd_v), fall=[int(f) for f in res["fell"]],
+                seconds=_plain(res["seconds"]), fall_rate=float(res["fall_rate"]),
+                wall_s=round(time.perf_counter() - t0, 2))  # fmt: skip
+
+
+def cache_key(model, set_name, cfg: CompareConfig) -> dict:
+    """Everything a result depends on: the model's checksum, every setting, the set's spec, the
+    RL test policies' SHA-256 (None while missing) and the naive policy's file."""
+    from pdlib.rl import policy as P
+
+    spec, _, _ = _spec_and_folder(set_name)
+    cnp = spec.jobs[0].cnp
+    return dict(set=spec.name, spec_sha256=spec.sha256, model_sha256=model_checksum(model), settings=asdict(cfg),
+                rl={tb.body: tb.sha256 for tb in set_test_bodies(set_name)}, cnp=cnp,
+                cnp_sha256=P.file_sha256(P.resolve(cnp)))  # fmt: skip
+
+
+def _key_hash(key: dict) -> str:
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()
+
+
+def compare_methods(model, cfg: CompareConfig | None = None, set_name=SET, cache=None, progress: bool = True,
+                    log=print) -> dict:  # fmt: skip
+    """Every method of ``cfg.methods`` on every test body of ``cfg.bodies``: per-rollout DTW, FMD,
+    falls (:func:`measure`), and how each policy was made.
+
+    ``model``: a :class:`~pdlib.diffusion.dm.PolicyDiffusion` (or a checkpoint or run folder).
+    ``cache``: a folder; the result is kept there as ``fig11_<key>.json`` under a key of
+    :func:`cache_key` and read back when nothing changed. Returns ``{"key", "key_sha256",
+    "bodies": {body: {method: measure(...) + {"policy": ...}}}, "skipped": [{"body", "method",
+    "reason"}], "wall_s"}`` in plain JSON types."""
+    from tqdm.auto import tqdm
+
+    from pdlib.evaluation import fmd as F
+
+    cfg = cfg or CompareConfig.for_profile()
+    model = _as_model(model)
+    spec, _, _ = _spec_and_folder(set_name)
+    tbs = {tb.body: tb for tb in set_test_bodies(set_name)}
+    bodies = list(cfg.bodies) if cfg.bodies is not None else list(tbs)
+    unknown = [b for b in bodies if b not in tbs]
+    if unknown:
+        raise ValueError(f"{unknown} are not test bodies of {spec.name} (its test split: {', '.join(tbs)})")
+    key = cache_key(model, set_name, cfg)
+    digest = _key_hash(key)
+    path = Path(cache) / f"fig11_{spec.name}_{digest[:16]}.json" if cache is not None else None
+    if path is not None and path.is_file():
+        got = json.loads(path.read_text())
+        if got.get("key_sha256") == digest:
+            if log:
+                log(f"compare_methods: cached result {path}")
+            return got
+    t0 = time.perf_counter()
+    encoder, fmd_refs = F.load_encoder(), {}
+    out = dict(key=key, key_sha256=digest, bodies={b: {} for b in bodies}, skipped=[])
+    pairs = [(b, m) for b in bodies for m in cfg.methods]
+    bar = tqdm(pairs, desc="fig11", unit="policy", disable=not progress)
+    for body, method in bar:
+        bar.set_postfix_str(f"{body} {method}")
+        try:
+            pol, over = method_policy(method, tbs[body], model, cfg, key["cnp"])
+        except MissingPolicy as e:
+            out["skipped"].append(dict(body=body, method=method, reason=str(e)))
+            if log:
+                log(f"compare_methods: {e}")
+            continue
+        r = measure(pol, cfg, encoder, fmd_refs, **over)
+        r["policy"] = _describe(pol, method, over)
+        out["bodies"][body][method] = r
+    bar.close()
+    out["wall_s"] = round(time.perf_counter() - t0, 1)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(out))
+    return out
+
+
+def _describe(pol, method: str, over: dict) -> dict:
+    g = pol.meta.get("generated", {})
+    d = dict(name=pol.meta.get("name"), method=method)
+    if method == "default":
+        d["run_on"] = over.get("morph")
+    for k in ("model_sha256", "ddim_steps", "seed", "nearest"):
+        if g.get(k) is not None:
+            d[k] = g[k]
+    return d
+
+
+####################################################################################################
+# The numbers: summary table and the issue's target check
+####################################################################################################
+
+
+def fall_rates(results: dict) -> dict[str, dict[str, float]]:
+    """``{body: {method: fall rate in [0, 1]}}`` of a :func:`compare_methods` result."""
+    return {b: {m: float(np.mean(r["fall"])) for m, r in ms.items()} for b, ms in results["bodies"].items()}
+
+
+def _nanmedian(v) -> float | None:
+    a = np.asarray(v, float)
+    a = a[np.isfinite(a)]
+    return float(np.median(a)) if len(a) else None
+
+
+def summary_table(results: dict) -> list[dict]:
+    """One row per (body, method): rollouts, fall rate (%), DTW median (m), FMD median; then one
+    row per method over all bodies (``body = "all"``): the median of the bodies' fall rates and of
+    their DTW and FMD medians (the bodies measured for that method)."""
+    rows = []
+    for body, ms in results["bodies"].items():
+        for m in METHODS:
+            if m in ms:
+                r = ms[m]
+                rows.append(dict(body=body, method=m, rollouts=len(r["fall"]), fall_rate_pct=100 * float(np.mean(r["fall"])),
+                                 dtw_median=_nanmedian(r["dtw"]), fmd_median=_nanmedian(r["fmd"])))  # fmt: skip
+    for m in METHODS:
+        mine = [r for r in rows if r["method"] == m]
+        if mine:
+            rows.append(dict(body="all", method=m, rollouts=sum(r["rollouts"] for r in mine), bodies=len(mine),
+                             fall_rate_pct=float(np.median([r["fall_rate_pct"] for r in mine])),
+                             dtw_median=_nanmedian([r["dtw_median"] for r in mine if r["dtw_median"] is not None]),
+                             fmd_median=_nanmedian([r["fmd_median"] for r in mine if r["fmd_median"] is not None])))  # fmt: skip
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    """The summary table as Markdown."""
+    f = lambda x, d: "n/a" if x is None else f"{x:.{d}f}"  # noqa: E731
+    lines = ["| body | method | rollouts | fall rate (%) | DTW median (m) | FMD median |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['body']} | {r['method']} | {r['rollouts']} | {r['fall_rate_pct']:.1f} | "
+                     f"{f(r['dtw_median'], 3)} | {f(r['fmd_median'], 2)} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def target_check(rates: dict, method: str = "generated", tol_pp: float = 5.0, naive_above: float = 0.20) -> dict:
+    """Issue 17's target on the test bodies, for ``method`` (the generated policy, or a baseline):
+
+    1. ``within_rl``: the median over bodies of ``method``'s fall rate is within ``tol_pp``
+       percentage points of the RL test policies' median, over the bodies that have both;
+    2. ``below_naive``: on every body where the naive baseline (``default``) falls in more than
+       ``naive_above``, ``method`` falls less often than it.
+
+    ``rates``: ``{body: {method: fall rate in [0, 1]}}`` (:func:`fall_rates`). Each part is
+    True/False, or None when it cannot be checked (no body with an RL policy; no body where the
+    naive one falls that often); ``ok`` is False if a part failed, None if a part could not be
+    checked, else True."""
+    both = [b for b, r in rates.items() if method in r and "rl" in r]
+    within = dict(bodies=both, ok=None)
+    if both:
+        a, b = float(np.median([rates[x][method] for x in both])), float(np.median([rates[x]["rl"] for x in both]))
+        within.update(method_median_pct=100 * a, rl_median_pct=100 * b, diff_pp=100 * (a - b),
+                      ok=bool(abs(100 * (a - b)) <= tol_pp + 1e-9))  # fmt: skip
+    hard = {x: r for x, r in rates.items() if method in r and "default" in r and r["default"] > naive_above}
+    per = {x: dict(default_pct=100 * r["default"], method_pct=100 * r[method], ok=bool(r[method] < r["default"]))
+           for x, r in hard.items()}  # fmt: skip
+    below = dict(bodies=per, ok=all(v["ok"] for v in per.values()) if per else None)
+    parts = [within["ok"], below["ok"]]
+    ok = False if False in parts else (None if None in parts else True)
+    return dict(method=method, tol_pp=tol_pp, naive_above_pct=100 * naive_above, within_rl=within,
+                below_naive=below, ok=ok)  # fmt: skip
+
+
+def format_check(check: dict) -> str:
+    """Lines of prose for a :func:`target_check` result."""
+    m, w, b = check["method"], check["within_rl"], check["below_naive"]
+    word = {True: "MET", False: "NOT MET", None: "NOT CHECKED"}
+    if w["ok"] is None:
+        l1 = f"{m} within {check['tol_pp']:g} points of RL: {word[None]} (no test body has its RL policy yet)"
+    else:
+        l1 = (f"{m} within {check['tol_pp']:g} points of RL: {word[w['ok']]}: median fall rate {w['method_median_pct']:.1f} % "
+              f"against RL's {w['rl_median_pct']:.1f} % ({w['diff_pp']:+.1f} pp, {len(w['bodies'])} bodies)")  # fmt: skip
+    if b["ok"] is None:
+        l2 = f"{m} below naive where naive > {check['naive_above_pct']:g} %: {word[None]} (no such body measured)"
+    else:
+        det = ", ".join(f"{x} {v['method_pct']:.0f} % vs {v['default_pct']:.0f} %" for x, v in b["bodies"].items())
+        l2 = f"{m} below naive where naive > {check['naive_above_pct']:g} %: {word[b['ok']]} ({det})"
+    return f"{l1}\n{l2}\noverall: {word[check['ok']]}"
+
+
+def report(results: dict) -> dict:
+    """The JSON summary beside Fig. 11: settings, skipped methods, the table and the checks of the
+    generated policy and both baselines (no per-rollout values)."""
+    rates = fall_rates(results)
+    checks = {m: target_check(rates, m) for m in ("generated", "nearest", "linear")
+              if any(m in r for r in rates.values())}  # fmt: skip
+    return dict(key=results["key"], skipped=results["skipped"], wall_s=results.get("wall_s"),
+                table=summary_table(results), checks=checks)  # fmt: skip
+
+
+####################################################################################################
+# Fig. 11 and Fig. 10
+####################################################################################################
+
+
+def fig11(results: dict, name: str = "fig11_morphology_test"):
+    """Paper Fig. 11: DTW, FMD and fall rate per test body (stacked panels), the methods side by
+    side; saved as ``figures/<name>.png``. Returns ``(figure, path)``."""
+    from pdlib.figures import plots
+
+    groups = {b: {m: {k: np.asarray(r[k], float) for k in ("dtw", "fmd", "fall")} for m, r in ms.items()}
+              for b, ms in results["bodies"].items() if ms}  # fmt: skip
+    if not groups:
+        raise ValueError("no (body, method) was measured: nothing to plot")
+    kinds = [m for m in METHODS if any(m in g for g in groups.values())]
+    n = max(len(r["fall"]) for ms in results["bodies"].values() for r in ms.values())
+    title = f"Test bodies never trained on: {n} rollouts of {results['key']['settings']['seconds']:g} s each (cf. paper Fig. 11)"
+    if results["skipped"]:
+        missing = sorted({s["body"] for s in results["skipped"] if s["method"] == "rl"})
+        if missing:
+            title += f"\nno RL test policy yet for {', '.join(missing)}"
+    fig = plots.metric_boxes(groups, kinds=kinds, title=title, stacked=True)
+    return fig, plots.save_figure(fig, name)
+
+
+def _pad(v: np.ndarray, n: int) -> np.ndarray:
+    return v if len(v) >= n else np.concatenate([v, np.repeat(v[-1:], n - len(v), 0)])
+
+
+def fig10(model, bodies=FIG10_BODIES, seconds: float = 4.0, seed: int = 0, set_name=SET, ddim_steps: int = 50,
+          name: str = "fig10_naive_vs_generated", strip_frames: int = 5) -> list[Path]:  # fmt: skip
+    """Paper Fig. 10: on each body (one row), the retargeted reference (kinematic), the naive
+    policy (the set's CNP run unchanged) and the generated one, from the same start frame;
+    ``figures/<name>.mp4`` and a film strip ``figures/<name>.png``."""
+    import matplotlib.pyplot as plt
+
+    from pdlib.body import character
+    from pdlib.diffusion import generate
+    from pdlib.figures import plots
+    from pdlib.config import figures_dir
+    from pdlib.rl import policy as P
+    from pdlib.sim import render
+
+    spec, _, _ = _spec_and_folder(set_name)
+    naive = P.load(P.resolve(spec.jobs[0].cnp))
+    rows, panels = [], []
+    for body in bodies:
+        gen = generate.sample_policy(model, body, seed=0, ddim_steps=ddim_steps, name=f"generated-{body}")
+        sim_n, ref, fell_n = render.policy_rollout_qpos(naive, seconds, seed=seed, morph=body)
+        sim_g, _, fell_g = render.policy_rollout_qpos(gen, seconds, seed=seed)
+        mj = character.load_model(body)
+        vids = [render.render_qpos(mj, q) for q in (ref, sim_n, sim_g)]
+        labels = [f"{body}: reference (retargeted)", "naive: base/walk as is" + (" - fell" if fell_n else ""),
+                  "generated (DM)" + (" - fell" if fell_g else "")]  # fmt: skip
+        panels.append((body, vids, labels))
+        rows.append(render.side_by_side(*vids, labels=labels))
+    n = max(len(r) for r in rows)
+    frames = np.concatenate([_pad(r, n) for r in rows], axis=1)  # rows stacked: (T, H * bodies, W * 3, 3)
+    paths = [render.write_video(figures_dir() / f"{name}.mp4", frames, fps=30)]
+
+    idx = np.linspace(0, n - 1, strip_frames).astype(int)
+    H, W = panels[0][1][0].shape[1:3]
+    crop = (slice(int(0.10 * H), int(0.97 * H)), slice(int(0.25 * W), int(0.75 * W)))
+    fig, axes = plt.subplots(3 * len(panels), strip_frames, figsize=(1.5 * strip_frames, 2.1 * 3 * len(panels)),
+                             squeeze=False)  # fmt: skip
+    for p, (body, vids, labels) in enumerate(panels):
+        for k, (vid, lab) in enumerate(zip(vids, labels)):
+            vid = _pad(vid, n)
+            for c, i in enumerate(idx):
+                ax = axes[3 * p + k, c]
+                ax.imshow(vid[i][crop])
+                ax.set_xticks([]), ax.set_yticks([])
+                if 3 * p + k == 0:
+                    ax.set_title(f"t = {i / 30:.1f} s", fontsize=9)
+                if c == 0:
+                    ax.set_ylabel(lab.replace(": ", ":\n", 1), fontsize=7)
+    fig.suptitle("Naive (base/walk run unchanged) against generated, beside the reference (cf. paper Fig. 10)", fontsize=10)
+    paths.insert(0, plots.save_figure(fig, name))
+    plt.close(fig)
+    return paths
+
+
+####################################################################################################
+# One body, interactively: the notebook's sliders
+####################################################################################################
+
+
+def slider_body(**values):
+    """A :class:`~pdlib.body.character.Morphology` from the 10 slider values: the five height
+    fractions are divided by their sum (so any slider setting is a body), each then clipped to
+    its range; ValueError if the clipped fractions cannot sum to 1."""
+    from pdlib.body.character import FRACTIONS, Morphology
+
+    d = dict(asdict(Morphology()), **{k: float(v) for k, v in values.items()})
+    s = sum(d[k] for k in FRACTIONS)
+    rng = Morphology.ranges()
+    for k in FRACTIONS:
+        d[k] = float(np.clip(d[k] / s, *rng[k]))
+    return Morphology(**d)
+
+
+def try_body(model, morph, terrain=None, seconds: float = 4.0, seed: int = 0, ddim_steps: int = 50) -> dict:
+    """Sample a policy for ``morph`` (and ``terrain``), simulate it for ``seconds`` and render it:
+    ``{"frames", "fell", "fall_s" (None if it did not fall), "sample_s", "sim_s", "render_s",
+    "note"}``. A body-only model is asked for the body alone and the policy is run on the terrain
+    anyway (``note`` says so): flat-ground policies on rough ground, the comparison of Fig. 12."""
+    from pdlib.body import character
+    from pdlib.body.terrain import Terrain
+    from pdlib.diffusion import generate
+    from pdlib.diffusion.baselines import body_condition_kind
+    from pdlib.sim import render
+    from pdlib.sim.env import CONTROL_HZ
+
+    model = _as_model(model)
+    terr = Terrain.parse(terrain)
+    knows_terrain = body_condition_kind(model.train_set.cond_names) == "morph_terrain"
+    note = ""
+    if not terr.is_flat and not knows_terrain:
+        note = ("this model knows the body only (no terrain set is built yet): the policy is sampled for the body "
+                "and run on the rough terrain as it is")  # fmt: skip
+    t0 = time.perf_counter()
+    pol = generate.sample_policy(model, morph, terr if knows_terrain else None, seed=seed, ddim_steps=ddim_steps)
+    t1 = time.perf_counter()
+    sim, _, fell = render.policy_rollout_qpos(pol, seconds, seed=seed, terrain=terr)
+    t2 = time.perf_counter()
+    frames = render.render_qpos(character.load_model(character.get_morphology(morph), None if terr.is_flat else terr), sim)
+    t3 = time.perf_counter()
+    return dict(frames=frames, fell=fell, fall_s=(len(sim) - 1) / CONTROL_HZ if fell else None, sample_s=t1 - t0,
+                sim_s=t2 - t1, render_s=t3 - t2, note=note, policy=pol)  # fmt: skip
