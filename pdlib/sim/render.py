@@ -63,14 +63,20 @@ def gl_backend_report() -> str:
 class MujocoRenderer:
     """Thin wrapper over ``mujoco.Renderer`` with a tracking or free camera."""
 
-    def __init__(self, model, height: int = DEFAULT_SIZE[0], width: int = DEFAULT_SIZE[1]):
+    def __init__(self, model, height: int = DEFAULT_SIZE[0], width: int = DEFAULT_SIZE[1], shadows: bool = True):
         import mujoco
 
         self.model = model
+        self.shadows = shadows
         self._r = mujoco.Renderer(model, height, width)
 
     def render(self, data, camera=None) -> np.ndarray:
+        import mujoco
+
         self._r.update_scene(data, camera=camera if camera is not None else -1)
+        if not self.shadows:  # software GL: a third of the time per frame (68 -> 22 ms at 320x240, busy 2-core CPU)
+            self._r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+            self._r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         return self._r.render().copy()
 
     def close(self):
@@ -115,15 +121,17 @@ class SkeletonRenderer:
         pass
 
 
-def make_renderer(model, height: int = DEFAULT_SIZE[0], width: int = DEFAULT_SIZE[1], strict: bool = False):
+def make_renderer(model, height: int = DEFAULT_SIZE[0], width: int = DEFAULT_SIZE[1], strict: bool = False,
+                  shadows: bool = True):  # fmt: skip
     """A :class:`MujocoRenderer`, or the skeleton fallback (with one warning) if no OpenGL.
 
-    ``strict=True`` raises :class:`RenderUnavailable` instead of falling back.
+    ``strict=True`` raises :class:`RenderUnavailable` instead of falling back. ``shadows=False``
+    leaves out shadows and floor reflections (for interactive views: 3x faster without a GPU).
     """
     err = _probe_gl()
     if err is None:
         try:
-            return MujocoRenderer(model, height, width)
+            return MujocoRenderer(model, height, width, shadows=shadows)
         except Exception as e:  # e.g. a size above the model's offscreen buffer
             err = f"{type(e).__name__}: {e}"
     msg = f"MuJoCo cannot render here ({err}); using the matplotlib skeleton fallback. {gl_backend_report()}"
