@@ -548,11 +548,17 @@ def slider_body(**values):
     return Morphology(**d)
 
 
-def try_body(model, morph, terrain=None, seconds: float = 4.0, seed: int = 0, ddim_steps: int = 50) -> dict:
-    """Sample a policy for ``morph`` (and ``terrain``), simulate it for ``seconds`` and render it:
-    ``{"frames", "fell", "fall_s" (None if it did not fall), "sample_s", "sim_s", "render_s",
-    "note"}``. A body-only model is asked for the body alone and the policy is run on the terrain
-    anyway (``note`` says so): flat-ground policies on rough ground, the comparison of Fig. 12."""
+def try_body(model, morph, terrain=None, seconds: float = 4.0, seed: int = 0, ddim_steps: int = 50,
+             fps: float = 30.0, method: str = "diffusion") -> dict:  # fmt: skip
+    """Sample a policy for ``morph`` (and ``terrain``), simulate it for ``seconds`` and render it at
+    ``fps`` (30: every control step; 15: every second one, half the rendering time):
+    ``{"frames", "picture" (the body in its zero pose, same height), "fell", "fall_s" (None if
+    it did not fall), "sample_s", "sim_s", "render_s", "note", "policy"}``. A body-only model is
+    asked for the body alone and the policy is run on the terrain anyway (``note`` says so):
+    flat-ground policies on rough ground, the comparison of Fig. 12. ``method``: as
+    :func:`pdlib.diffusion.generate.sample_policy` (``"nearest"``, ``"linear"``: the baselines)."""
+    import mujoco
+
     from pdlib.body import character
     from pdlib.body.terrain import Terrain
     from pdlib.diffusion import generate
@@ -568,11 +574,94 @@ def try_body(model, morph, terrain=None, seconds: float = 4.0, seed: int = 0, dd
         note = ("this model knows the body only (no terrain set is built yet): the policy is sampled for the body "
                 "and run on the rough terrain as it is")  # fmt: skip
     t0 = time.perf_counter()
-    pol = generate.sample_policy(model, morph, terr if knows_terrain else None, seed=seed, ddim_steps=ddim_steps)
+    pol = generate.sample_policy(model, morph, terr if knows_terrain else None, seed=seed, ddim_steps=ddim_steps,
+                                 method=method)  # fmt: skip
     t1 = time.perf_counter()
     sim, _, fell = render.policy_rollout_qpos(pol, seconds, seed=seed, terrain=terr)
     t2 = time.perf_counter()
-    frames = render.render_qpos(character.load_model(character.get_morphology(morph), None if terr.is_flat else terr), sim)
+    body = character.get_morphology(morph)
+    mj = character.load_model(body, None if terr.is_flat else terr)
+    r = render.make_renderer(mj, *render.DEFAULT_SIZE, shadows=False)  # one GL context for both; no shadows: 3x faster
+    step = max(1, int(round(CONTROL_HZ / fps)))
+    frames = render.render_qpos(mj, sim[::step], renderer=r)
+    data = mujoco.MjData(mj)
+    mujoco.mj_forward(mj, data)
+    cam = render.free_camera(lookat=(0.0, 0.0, 1.0), distance=3.6, azimuth=150.0, elevation=-4.0)
+    w = frames.shape[2]
+    picture = r.render(data, cam)[:, int(0.3 * w): int(0.7 * w)]
+    r.close()
     t3 = time.perf_counter()
-    return dict(frames=frames, fell=fell, fall_s=(len(sim) - 1) / CONTROL_HZ if fell else None, sample_s=t1 - t0,
-                sim_s=t2 - t1, render_s=t3 - t2, note=note, policy=pol)  # fmt: skip
+    return dict(frames=frames, fps=CONTROL_HZ / step, picture=picture, fell=fell,
+                fall_s=(len(sim) - 1) / CONTROL_HZ if fell else None, sample_s=t1 - t0, sim_s=t2 - t1,
+                render_s=t3 - t2, note=note, policy=pol)  # fmt: skip
+
+
+####################################################################################################
+# The registry's entries (pdlib reproduce --only fig10 / fig11)
+####################################################################################################
+
+REPORT = "fig11_morphology_test.json"
+"""the summary beside Fig. 11 in ``figures/`` (:func:`report`): what the gallery's line reads"""
+
+
+def runs_dir() -> Path:
+    """``<repo>/runs`` (git-ignored; else ``./runs``): where the model and the cached comparisons
+    live, the same folder for ``pdlib reproduce`` and the notebook (which runs in ``notebooks/``)."""
+    from pdlib.config import repo_root
+
+    return (repo_root() or Path.cwd()) / "runs"
+
+
+def model_dir(profile: str) -> Path:
+    """Where ``pdlib reproduce`` and notebook 04 keep the morphology model: ``runs/dm_walk_morph_<profile>``."""
+    return runs_dir() / f"dm_{SET}_{profile}"
+
+
+def make_fig11(profile: str) -> list[Path]:
+    """Train (or load) the morphology model, compare the methods on the test bodies (cached in
+    ``runs/fig11``), draw Fig. 11 and write the report; prints the table and the checks.
+    Returns the figure's and the report's paths."""
+    import matplotlib.pyplot as plt
+
+    from pdlib.config import figures_dir
+
+    model = morphology_model(profile, out_dir=model_dir(profile))
+    res = compare_methods(model, CompareConfig.for_profile(profile), cache=runs_dir() / "fig11")
+    fig, png = fig11(res)
+    plt.close(fig)
+    rep = report(res)
+    path = figures_dir() / REPORT
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(rep, indent=1))
+    print(format_table(rep["table"]))
+    for s in res["skipped"]:
+        print("skipped:", s["reason"])
+    for c in rep["checks"].values():
+        print(format_check(c))
+    return [png, path]
+
+
+def make_fig10(profile: str) -> list[Path]:
+    """Fig. 10 with the morphology model of the profile: 4 s (full) or 1 s (quick) on A+D and A+J."""
+    model = morphology_model(profile, out_dir=model_dir(profile))
+    return fig10(model, seconds=4.0 if profile == "full" else 1.0)
+
+
+def measured_fig11() -> str:
+    """The gallery's line: median fall rates over the test bodies per method and the check."""
+    from pdlib.config import figures_dir
+
+    path = figures_dir() / REPORT
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} is not there yet: pdlib reproduce --only fig11")
+    rep = json.loads(path.read_text())
+    rows = {r["method"]: r for r in rep["table"] if r["body"] == "all"}
+    s = rep["key"]["settings"]
+    parts = [f"{m} {r['fall_rate_pct']:.1f} %" for m, r in rows.items()]
+    gen = rep["checks"].get("generated", {}).get("ok")
+    word = {True: "met", False: "not met", None: "not checked"}[gen]
+    n_b = max((r.get("bodies", 0) for r in rows.values()), default=0)
+    missing = sorted({x["body"] for x in rep["skipped"] if x["method"] == "rl"})
+    return (f"median fall rate over {n_b} test bodies ({s['rollouts']} rollouts of {s['seconds']:g} s): " + ", ".join(parts)
+            + f"; target (within 5 points of RL, below naive where naive > 20 %): {word}"
+            + (f"; no RL test policy yet for {len(missing)} bodies" if missing else ""))  # fmt: skip

@@ -342,6 +342,12 @@ FIGURES: dict[str, Figure] = {
                                  measured=_measured_hard),
     "fig04": Figure(fig04_compact_vs_big, "Fig. 4", "a compact policy (95 % fewer numbers) imitates as well as AMP's",
                     "tracking reward instead of AMP, 25 min on 2 cores", measured=_measured_fig04),
+    "fig10": Figure(lambda p: _morphology().make_fig10(p), "Fig. 10", "the default policy run on another body loses "
+                    "the motion and falls; the generated policy keeps it", "walk instead of dance, on A+D and A+J"),
+    "fig11": Figure(lambda p: _morphology().make_fig11(p), "Fig. 11", "on bodies never trained on, generated policies "
+                    "walk about as well as RL-trained ones, where the default policy falls",
+                    "walk instead of dance; 18 test bodies (midpoints A+X and A+3X); two more baselines (nearest "
+                    "training body, linear regression); our FMD encoder's scale", measured=lambda: _morphology().measured_fig11()),
 }  # fmt: skip
 """Every figure any notebook or ``pdlib reproduce`` makes: notebooks call these entries too."""
 
@@ -350,6 +356,12 @@ def _metric_figures():
     from pdlib.figures import metrics_figures
 
     return metrics_figures
+
+
+def _morphology():
+    from pdlib.figures import morphology
+
+    return morphology
 
 
 def make(name: str, profile: str | None = None) -> list[Path]:
@@ -389,7 +401,7 @@ def write_gallery(made: dict[str, list[Path]] | None = None) -> Path:
 
 _PREFIX = {"fig02": "fig02_", "fig09": "fig09_", "clip_videos": "clip_", "fig06": "fig06_", "fig07": "fig07_",
            "policy_videos": "walk_policies_", "training_curves": "walk_quality", "hard_motion_curves": "dance_cartwheel",
-           "hard_motion_videos": "policy_", "fig04": "fig04_"}  # fmt: skip
+           "hard_motion_videos": "policy_", "fig04": "fig04_", "fig10": "fig10_", "fig11": "fig11_"}  # fmt: skip
 
 
 def _belongs(name: str, filename: str) -> bool:
