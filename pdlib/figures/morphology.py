@@ -327,6 +327,7 @@ def compare_methods(model, cfg: CompareConfig | None = None, set_name=SET, cache
         out["bodies"][body][method] = r
     bar.close()
     out["wall_s"] = round(time.perf_counter() - t0, 1)
+    out = json.loads(json.dumps(out))  # the same plain types as a cached result (tuples become lists)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(path) as tmp:
