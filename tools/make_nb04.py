@@ -1,0 +1,309 @@
+"""Writes notebooks/04_morphology_terrain_sampling.ipynb (kept as code so the notebook is reviewable).
+
+    python tools/make_nb04.py
+"""
+import nbformat as nbf
+
+cells = []
+md = lambda s: cells.append(nbf.v4.new_markdown_cell(s.strip()))  # noqa: E731
+code = lambda s, **meta: cells.append(nbf.v4.new_code_cell(s.strip(), metadata=meta))  # noqa: E731
+
+md(r"""
+# 04 · Generated policies for bodies never trained on (and, as a code path, terrains)
+
+Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et al., TOG 2025),
+§5.1 (morphology adaptation), §5.2 (terrain adaptation), Figs. 10-12.
+
+**What you will learn**
+
+* how the morphology model is trained: the DiT of notebook 03 on the real `walk_morph` policies
+  (walk fine-tuned from `base/walk` on the ten bodies A-J), conditioned on the 10 body scalars,
+  10 % of the policies held out for validation (paper Table 1);
+* how a condition becomes a runnable policy file (`pdlib dm sample MODEL --morph A+3D`), and how
+  it walks on a body the model never saw;
+* how to measure the paper's headline claim honestly: the generated policy against the RL-trained
+  test policy, the naive default (`base/walk` run unchanged on the new body) and two baselines the
+  paper does not have (the nearest training body's policy, a linear regression of `theta` on the
+  10 scalars), each over many seeded rollouts (DTW, FMD, fall rate: Fig. 11);
+* whether generated policies are copies of training policies (memorisation), and how to take a
+  policy out of pdlib as an ONNX model.
+
+**Time on the 2-core CPU:** `quick` about 2 minutes (measured under nbmake while the machine was
+busy building the set: 1 min 58 s from a clean `runs/`, 51 s with the model and the comparison
+cached; tiny DiT, 150 steps on one policy per training body; Fig. 11 on 2 bodies x 16 rollouts
+of 4 s). `full`: the `small` DiT on every
+training policy until the validation loss plateaus (measured with the machine busy with a set
+build: 22.5 s per 100 steps on one thread, so up to 30 minutes for the 8000-step budget), then
+Fig. 11 on the 18 test bodies x 5 methods x 200 rollouts of 10 s (about 4 minutes per body and
+method here, some 6 hours; the result is cached in `runs/fig11`).
+
+> **The paper's claim (§5.1, Fig. 11):** on test bodies, generated policies are "comparable" to
+> RL-trained ones in DTW, FMD and fall rate, where the default policy falls. **Our target
+> (issue 17):** over the 18 test bodies, the generated policies' median fall rate within 5 points
+> of the RL test policies', and below the naive baseline's on every body where that falls in more
+> than 20 %. Everything below is computed from the runs, never typed in.
+""")
+code(r"""
+import os
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
+
+import json
+import time
+
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+from IPython.display import Image, display
+
+from pdlib import cli
+from pdlib.body import character
+from pdlib.body.terrain import SCALE_RANGE
+from pdlib.config import get_profile
+from pdlib.diffusion import baselines, generate, memorisation
+from pdlib.evaluation import evaluate
+from pdlib.figures import dm_figures, morphology, reproduce
+from pdlib.figures.widgets import interact_view
+from pdlib.policyset import dataset as policyset
+from pdlib.rl import policy as P
+from pdlib.sim import render
+
+torch.manual_seed(0)
+np.random.seed(0)
+torch.set_num_threads(1)  # the CPU is shared; on the busy machine 2 threads made training 15x slower
+""")
+code(r"""
+PROFILE = os.environ.get("PDLIB_PROFILE", "full")
+""", tags=["parameters"])
+code(r"""
+PROFILE = get_profile(PROFILE)
+RUNS = morphology.runs_dir()  # <repo>/runs: the model and cached comparisons, shared with `pdlib reproduce`
+SECONDS = 4.0  # the slider's and the first video's simulated seconds
+print("profile:", PROFILE, "| runs in", RUNS)
+""")
+md(r"""
+## 1 · The set: training bodies and test bodies
+
+`walk_morph` (spec `pdlib/data/sets/walk_morph.toml`) holds walk policies fine-tuned from
+`base/walk` (the CNP, `lambda = 0.02`) on the ten bodies A-J, 4 seeds each (the *train* split),
+and one RL policy for each of 18 held-out bodies (the *test* split): the midpoints A+X and,
+harder, the three-quarter bodies A+3X. The set is built by `pdlib set build walk_morph`; whatever
+is built when this notebook runs is used, and what is missing is said below.
+""")
+code(r"""
+ps_all = policyset.load("walk_morph", split="train", cond="morph")
+print(ps_all.describe())
+bodies = sorted({m["condition"]["body"] for m in ps_all.meta})
+print("training bodies built:", ", ".join(f"{b} ({sum(m['condition']['body'] == b for m in ps_all.meta)})" for b in bodies))
+tests = morphology.set_test_bodies()
+built = [t.body for t in tests if t.file]
+print(f"test bodies: {len(tests)}, with their RL policy built: {len(built)}" + (f" ({', '.join(built)})" if built else ""))
+if len(built) < len(tests):
+    print("MISSING RL test policies (method 'rl' is skipped for these):", ", ".join(t.body for t in tests if not t.file))
+""")
+md(r"""
+## 2 · The morphology model
+
+`morphology.morphology_model` calls `pdlib.diffusion.dm.train` on the train split (the same as
+`pdlib dm train --data walk_morph`): 10 % held out for validation, the condition the 10 body
+scalars min-max mapped to [-1, 1] over `Morphology`'s ranges. `quick` trains the tiny DiT for 150
+steps on one policy per body (a smoke run: it is not expected to walk); `full` trains the `small`
+DiT on every training policy until the validation loss stops improving. A checkpoint in `runs/`
+made from the same files with the same settings is loaded instead of retrained.
+""")
+code(r"""
+t0 = time.time()
+pd = morphology.morphology_model(PROFILE, out_dir=morphology.model_dir(PROFILE), progress=False)
+h = pd.history
+print(f"{pd.cfg.size} DiT, {len(pd.train_set)} training + {len(pd.val_set) if pd.val_set else 0} validation policies, "
+      f"step {pd.step}; {time.time() - t0:.0f} s here; training took {h[-1]['seconds']:.0f} s "
+      f"({100 * h[-1]['seconds'] / pd.step:.1f} s per 100 steps)")
+print("checkpoint SHA-256:", pd.checkpoint_sha256[:16], "...")
+dm_figures.plot_loss_curves(h, title=f"morphology model ({PROFILE}): {len(pd.train_set)} walk_morph policies")
+plt.show()
+""")
+md(r"""
+## 3 · A policy for a body the model never saw
+
+A+3D is three quarters of the way from A to D (long legs): no training policy was trained on it.
+`generate.sample_policy` turns the body into the condition, samples `theta` by 50 DDIM steps and
+makes a normal policy file (the motion, reward and simulation settings of a training policy, the
+body asked for, and under `generated` the condition, the model's SHA-256, the DDIM steps and
+seed): `pdlib eval`, `pdlib export` and `pdlib.sim.render` take it like a trained one. The same
+from a terminal: `pdlib dm sample runs/dm_walk_morph_full --morph A+3D --out A+3D.policy`.
+Left: the generated policy; right: the walk retargeted to A+3D, from the same start frame.
+""")
+code(r"""
+pol = generate.sample_policy(pd, "A+3D", seed=0)
+path = generate.write(RUNS / "nb04" / "walk_A+3D.policy", pol)
+print(json.dumps(generate.describe(pol)))
+render.show_video(render.policy_video(pol, seconds=SECONDS, seed=0), fps=30, title="generated policy on A+3D")
+naive = evaluate.rollouts(P.load(P.resolve("base/walk")), n=8, seconds=SECONDS, morph="A+3D")  # the CNP, unchanged
+gen = evaluate.rollouts(pol, n=8, seconds=SECONDS)
+print(f"8 rollouts of {SECONDS:g} s on A+3D: generated falls in {100 * gen['fall_rate']:.0f} %, "
+      f"base/walk run unchanged in {100 * naive['fall_rate']:.0f} %")
+""")
+md(r"""
+## 4 · Ten body sliders and two terrain sliders
+
+Move a slider: a policy is sampled for that body, simulated for 4 s and shown (at 15 frames per
+second: rendering on the CPU is most of the wait) beside the character's picture, with the time
+of the fall if it falls. The five height fractions (head,
+torso, thigh, shin, heel) are divided by their sum, so every setting is a body. The two terrain
+sliders (spatial scale in metres, depth as a fraction of the largest bump for that scale, §5.2)
+put the same body on rough ground; the morphology model knows no terrain (`walk_terrain` is not
+built yet), so the policy is sampled for the body and run on the terrain as it is: the
+flat-trained baseline of Fig. 12.
+""")
+code(r"""
+from ipywidgets import FloatSlider
+
+A, ranges = character.get_morphology("A"), character.Morphology.ranges()
+SLIDER_SECONDS = []  # slider release -> video shown, seconds
+SLIDER_FPS = 15  # every second control step: rendering is most of a slider move's time on a CPU
+
+def view(terrain_scale=1.0, terrain_depth=0.0, **body_values):
+    t0 = time.perf_counter()
+    body = morphology.slider_body(**body_values)
+    terrain = None if terrain_depth == 0 else f"{terrain_scale},{terrain_depth}"
+    r = morphology.try_body(pd, body, terrain, seconds=SECONDS, fps=SLIDER_FPS)
+    render.show_video(render.side_by_side(np.repeat(r["picture"][None], len(r["frames"]), 0), r["frames"]), fps=r["fps"])
+    SLIDER_SECONDS.append(time.perf_counter() - t0)
+    fell = f"fell after {r['fall_s']:.1f} s" if r["fell"] else f"did not fall in {SECONDS:g} s"
+    print(f"{body.height:.2f} m, {character.total_mass(body):.0f} kg, terrain {terrain or 'flat'}: {fell}. "
+          f"slider -> video {SLIDER_SECONDS[-1]:.1f} s (sample {r['sample_s']:.2f}, simulate {r['sim_s']:.2f}, "
+          f"render {r['render_s']:.2f})")
+    if r["note"]:
+        print("note:", r["note"])
+
+sliders = {k: FloatSlider(min=lo, max=hi, step=0.005, value=getattr(A, k), continuous_update=False, readout_format=".3f")
+           for k, (lo, hi) in ranges.items()}
+sliders["terrain_scale"] = FloatSlider(min=SCALE_RANGE[0], max=SCALE_RANGE[1], step=0.05, value=1.0, continuous_update=False)
+sliders["terrain_depth"] = FloatSlider(min=0.0, max=1.0, step=0.05, value=0.0, continuous_update=False)
+interact_view(view, **sliders)
+""")
+md(r"""
+What a slider move costs, measured: the same function the slider calls, for a taller body with
+longer thighs (the issue's target: at most 5 s from release to video).
+""")
+code(r"""
+view(height=1.85, thigh=0.30)
+print(f"slider -> video: {SLIDER_SECONDS[-1]:.1f} s (first view, with the renderer's start: {SLIDER_SECONDS[0]:.1f} s)")
+# a policy that falls early makes a short video; the nearest-body policy walks the whole 4 s: the longest wait
+t0 = time.perf_counter()
+r = morphology.try_body(pd, morphology.slider_body(height=1.85, thigh=0.30), seconds=SECONDS, fps=SLIDER_FPS, method="nearest")
+render.show_video(render.side_by_side(np.repeat(r["picture"][None], len(r["frames"]), 0), r["frames"]), fps=r["fps"])
+print(f"a {(len(r['frames']) - 1) / r['fps']:.1f}-s video ({'fell' if r['fell'] else 'no fall'}, nearest-body policy): "
+      f"{time.perf_counter() - t0:.1f} s from the call to the video (render {r['render_s']:.1f} s)")
+""")
+md(r"""
+## 5 · Paper Fig. 11: five methods on the test bodies
+
+For each test body and each method, seeded rollouts (the same seeds for every method), scored per
+rollout: DTW against the retargeted reference over the span the character lived, FMD of its
+windows against the clip's (on our encoder's scale), and whether it fell. The methods:
+**generated** (the model), **rl** (the set's RL-trained test policy, where built), **default**
+(the naive baseline: `base/walk` run unchanged), **nearest** (the nearest training body's
+policy) and **linear** (least squares of `theta` on the 10 scalars, same training policies). The
+figure comes from the registry, the same code as `pdlib reproduce --only fig11`; the result is
+cached in `runs/fig11` under a key of the model's SHA-256 and every setting.
+""")
+code(r"""
+print(morphology.CompareConfig.for_profile(PROFILE))
+t0 = time.time()
+paths = reproduce.make("fig11", PROFILE)
+print(f"Fig. 11 in {time.time() - t0:.0f} s:", *paths, sep="\n  ")
+display(Image(filename=str(paths[0])))
+rep = json.loads(paths[1].read_text())
+""")
+md(r"""
+The target check, computed from those numbers for the generated policy and for both baselines
+(`morphology.target_check`; "NOT CHECKED" while no test body has its RL policy):
+""")
+code(r"""
+for check in rep["checks"].values():
+    print(morphology.format_check(check), end="\n\n")
+""")
+md(r"""
+## 6 · Paper Fig. 10: the naive policy against the generated one
+
+On A+D and A+J (where `base/walk` falls most among the midpoints), from the same start frame:
+the reference retargeted to the body, `base/walk` run unchanged, and the generated policy.
+""")
+code(r"""
+paths10 = reproduce.make("fig10", PROFILE)
+display(Image(filename=str(paths10[0])))
+render.show_video(render.read_video(paths10[1]), fps=30, title="reference | naive | generated")
+""")
+md(r"""
+## 7 · Are the generated policies copies?
+
+For each generated `theta`: the distance to its nearest training `theta`, against the distances
+among training policies (each to its nearest other one). A ratio near 0 means copies; near 1 or
+above, samples sit as far from the training set as its members sit from each other. Sampled at
+the 18 test bodies (none of them a training body) and at the training bodies themselves (where
+landing near the training policy is the model working).
+""")
+code(r"""
+test_raw = np.stack([baselines.condition_row(pd.train_set.cond_names, t.body) for t in tests])
+theta_test = pd.sample(pd.cond_from_raw(test_raw), ddim_steps=50, seed=0)
+theta_train = pd.sample(pd.cond_of(pd.train_set), ddim_steps=50, seed=0)
+for what, th in (("test bodies", theta_test), ("training bodies", theta_train)):
+    rep_m = memorisation.memorisation_report(th, pd.train_set.theta)
+    print(f"at the {what}: nearest-training distance median {rep_m['sample_nn_median']:.3f}, among training "
+          f"policies {rep_m['train_nn_median']:.3f}: ratio {rep_m['ratio']:.2f}; closer than the closest training "
+          f"pair: {100 * rep_m['frac_closer']:.0f} %")
+s_nn, _ = memorisation.nearest_training(theta_test, pd.train_set.theta)
+dm_figures.plot_memorisation(s_nn, memorisation.training_nn_distances(pd.train_set.theta))
+plt.show()
+""")
+md(r"""
+## 8 · Export: a generated policy as an ONNX model
+
+`pdlib export FILE.policy --onnx OUT.onnx` writes the actor's forward pass (observation in, mean
+PD targets out) for game engines and thin clients; `--check` runs it with onnxruntime on random
+observations and fails if an action differs from torch's by more than 1e-5.
+""")
+code(r"""
+onnx_path = RUNS / "nb04" / "walk_A+3D.onnx"
+assert cli.main(["export", str(path), "--onnx", str(onnx_path), "--check"]) == 0
+print(f"{onnx_path}: {onnx_path.stat().st_size / 1e3:.0f} kB")
+""")
+md(r"""
+## Summary
+
+* The morphology model is notebook 03's DiT trained on real policies: `walk_morph`'s train split,
+  conditioned on the 10 body scalars, 10 % held out. Any body (a preset blend, parameter values,
+  the sliders) becomes a runnable policy file in well under a second of sampling.
+* Fig. 11 compares five methods with the same seeds and the same scoring, and the target check is
+  computed from them. **What has been measured so far (at the time of writing, 18 of the set's 58
+  policies built, none of the 18 RL test policies):** only the quick profile has run, with a tiny
+  DiT trained for 150 steps on 4 policies (A-D; E's is held out). Its generated policies fall in
+  every rollout on A+D and A+J (16 of 16 each, most within the first second, the simulation often
+  blowing up), while base/walk run unchanged falls in 12 % (A+D) and 0 % (A+J) of 4-s rollouts
+  and the nearest-body and linear baselines in 6-12 %. That is a smoke run, not the paper's claim
+  tested: the full model has not been trained and the RL test policies are not built, so the
+  target check says NOT CHECKED. (The issue's 78 % and 81 % naive fall rates on A+D and A+J are
+  for 10-s rollouts; in 4 s base/walk falls far less.) The numbers printed above are this run's.
+* The memorisation check on that tiny model's samples: nearest-training distance 0.60 of the
+  typical distance among training policies, and closer than the closest training pair for most
+  samples, at the test bodies as at the training bodies: with 4 policies and 150 steps the samples
+  sit near the middle of the training set rather than on any one policy.
+* The terrain sliders run the body's policy on rough ground; a model that knows terrains needs the
+  `walk_terrain` set (paper §5.2, Fig. 12), not built yet.
+* Memorisation and ONNX export work on generated policies like on trained ones.
+
+## Exercises
+
+1. Train the full model (`pdlib dm train --data walk_morph --profile full --threads 1 --out
+   runs/dm_walk_morph_full`) and rerun §5 with `PDLIB_PROFILE=full`. On which test bodies does the
+   generated policy beat the nearest training body's policy, and is that where the naive one fails?
+2. The linear baseline fits 1 + 10 coefficients per weight on 36 policies. Fit it with a ridge
+   term (`baselines.LinearRegression.fit(ps, ridge=1.0)`): does its fall rate on the A+3X bodies
+   change?
+3. Find with the sliders a body on which the generated policy falls but base/walk does not. What
+   do its parameters have in common with the training bodies B-J (Fig. 9)?
+""")
+
+nb = nbf.v4.new_notebook(cells=cells, metadata={"kernelspec": {"name": "python3", "display_name": "Python 3"}})
+nbf.write(nb, "notebooks/04_morphology_terrain_sampling.ipynb")
+print("wrote notebooks/04_morphology_terrain_sampling.ipynb")
