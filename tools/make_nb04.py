@@ -34,8 +34,9 @@ cached; tiny DiT, 150 steps on one policy per training body; Fig. 11 on 2 bodies
 of 4 s). `full`: the `small` DiT on every
 training policy until the validation loss plateaus (measured with the machine busy with a set
 build: 22.5 s per 100 steps on one thread, so up to 30 minutes for the 8000-step budget), then
-Fig. 11 on the 18 test bodies x 5 methods x 200 rollouts of 10 s (about 4 minutes per body and
-method here, some 6 hours; the result is cached in `runs/fig11`).
+Fig. 11 on the 18 test bodies x 5 methods x 200 rollouts of 10 s (32 rollouts of 10 s took 11-14 s
+per body and method here, so about 1.5 minutes each and 2-2.5 hours in all; the result is cached
+in `runs/fig11`).
 
 > **The paper's claim (§5.1, Fig. 11):** on test bodies, generated policies are "comparable" to
 > RL-trained ones in DTW, FMD and fall rate, where the default policy falls. **Our target
@@ -282,8 +283,9 @@ md(r"""
   blowing up), while base/walk run unchanged falls in 12 % (A+D) and 0 % (A+J) of 4-s rollouts
   and the nearest-body and linear baselines in 6-12 %. That is a smoke run, not the paper's claim
   tested: the full model has not been trained and the RL test policies are not built, so the
-  target check says NOT CHECKED. (The issue's 78 % and 81 % naive fall rates on A+D and A+J are
-  for 10-s rollouts; in 4 s base/walk falls far less.) The numbers printed above are this run's.
+  target check says NOT CHECKED. (The issue quotes naive fall rates of 78 % on A+D and 81 % on
+  A+J; with today's `base/walk`, 32 rollouts of 10 s gave 31 % and 16 %, and 4-s rollouts far
+  less.) The numbers printed above are this run's.
 * The memorisation check on that tiny model's samples: nearest-training distance 0.60 of the
   typical distance among training policies, and closer than the closest training pair for most
   samples, at the test bodies as at the training bodies: with 4 policies and 150 steps the samples
