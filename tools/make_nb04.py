@@ -144,6 +144,19 @@ print(f"8 rollouts of {SECONDS:g} s on A+3D: generated falls in {100 * gen['fall
       f"base/walk run unchanged in {100 * naive['fall_rate']:.0f} %")
 """)
 md(r"""
+**How much do the body and the DDIM seed change the sample?** The distance of the sampled
+`theta` from the mean of the training policies, relative to that mean's norm, for three bodies
+and six seeds (with `eta = 0` the seed only sets the starting noise). A model that has learnt the
+manifold gives different samples for different bodies and similar ones across seeds.
+""")
+code(r"""
+theta_mean = pd.train_set.theta.mean(0)
+for body in ("A", "A+D", "A+3D"):
+    c = pd.cond_from_raw(baselines.condition_row(pd.train_set.cond_names, body)[None])
+    d = [np.linalg.norm(pd.sample(c, ddim_steps=50, seed=s)[0] - theta_mean) / np.linalg.norm(theta_mean) for s in range(6)]
+    print(f"{body:5s} seeds 0-5: " + "  ".join(f"{x:.3f}" for x in d))
+""")
+md(r"""
 ## 4 · Ten body sliders and two terrain sliders
 
 Move a slider: a policy is sampled for that body, simulated for 4 s and shown (at 15 frames per
@@ -286,6 +299,12 @@ md(r"""
   target check says NOT CHECKED. (The issue quotes naive fall rates of 78 % on A+D and 81 % on
   A+J; with today's `base/walk`, 32 rollouts of 10 s gave 31 % and 16 %, and 4-s rollouts far
   less.) The numbers printed above are this run's.
+* Why the quick model's policies fall: it has collapsed to the mean of its 4 training policies
+  (1.5 % from it for every body, DDIM seeds 1-11), except for some starting noises, DDIM seed 0
+  among them (the seed Fig. 11 uses), where its output saturates (240 % from the mean, for every
+  body; a second model trained with seed 1 does the same for seeds 0 and 4). The near-mean
+  samples fall in 31 % of 16 rollouts of 4 s on A+D, about as the mean `theta` itself (25 %).
+  The printout in §3 shows this run's numbers.
 * The memorisation check on that tiny model's samples: nearest-training distance 0.60 of the
   typical distance among training policies, and closer than the closest training pair for most
   samples, at the test bodies as at the training bodies: with 4 policies and 150 steps the samples
