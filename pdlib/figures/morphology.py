@@ -453,9 +453,12 @@ def report(results: dict) -> dict:
 ####################################################################################################
 
 
-def fig11(results: dict, name: str = "fig11_morphology_test"):
+def fig11(results: dict, name: str = "fig11_morphology_test", per_row: int = 9):
     """Paper Fig. 11: DTW, FMD and fall rate per test body (stacked panels), the methods side by
-    side; saved as ``figures/<name>.png``. Returns ``(figure, path)``."""
+    side, at most ``per_row`` bodies per block of three panels (walk_morph: the midpoints A+X,
+    then the three-quarter bodies A+3X); saved as ``figures/<name>.png``. Returns ``(figure, path)``."""
+    import matplotlib.pyplot as plt
+
     from pdlib.figures import plots
 
     groups = {b: {m: {k: np.asarray(r[k], float) for k in ("dtw", "fmd", "fall")} for m, r in ms.items()}
@@ -469,7 +472,15 @@ def fig11(results: dict, name: str = "fig11_morphology_test"):
         missing = sorted({s["body"] for s in results["skipped"] if s["method"] == "rl"})
         if missing:
             title += f"\nno RL test policy yet for {', '.join(missing)}"
-    fig = plots.metric_boxes(groups, kinds=kinds, title=title, stacked=True)
+    names = list(groups)
+    chunks = [names[i : i + per_row] for i in range(0, len(names), per_row)]
+    width = max(len(c) for c in chunks)
+    fig, axes = plt.subplots(3 * len(chunks), 1, figsize=(max(6.0, 0.3 * len(kinds) * width + 2), 2.6 * 3 * len(chunks)),
+                             squeeze=False)  # fmt: skip
+    for k, chunk in enumerate(chunks):
+        plots.metric_boxes({b: groups[b] for b in chunk}, kinds=kinds, axes=axes[3 * k : 3 * k + 3, 0], legend=k == 0)
+    fig.suptitle(title)
+    fig.tight_layout()
     return fig, plots.save_figure(fig, name)
 
 

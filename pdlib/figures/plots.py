@@ -54,7 +54,7 @@ def _wilson(k: float, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def metric_boxes(results: dict, metrics=("dtw", "fmd", "fall"), kinds=None, title: str | None = None,
-                 figsize=None, stacked: bool = False):  # fmt: skip
+                 figsize=None, stacked: bool = False, axes=None, legend: bool = True):  # fmt: skip
     """Box plots of DTW, FMD and fall rate per policy kind, one panel per metric (paper Figs. 8, 11).
 
     ``results``: ``{kind: {metric: (R,) per-rollout values}}`` for one test condition (as
@@ -64,7 +64,8 @@ def metric_boxes(results: dict, metrics=("dtw", "fmd", "fall"), kinds=None, titl
     fall panel shows the fall rate in % as a bar with its 95 % Wilson interval and ``falls/R``.
     NaN values (e.g. FMD of a rollout shorter than a window) are left out. ``stacked``: one
     panel per row (paper Fig. 11's layout, for many conditions) instead of side by side.
-    Returns the figure.
+    ``axes``: one matplotlib axis per metric to draw into (a larger figure's), instead of a new
+    figure; ``legend``: draw the kinds' legend in the first panel. Returns the figure.
     """
     import matplotlib.pyplot as plt
     import numpy as np
@@ -76,7 +77,13 @@ def metric_boxes(results: dict, metrics=("dtw", "fmd", "fall"), kinds=None, titl
     groups = results if nested else {"": results}
     kinds = list(kinds) if kinds is not None else list(dict.fromkeys(k for g in groups.values() for k in g))
     nk = len(kinds)
-    if stacked:
+    own_axes = axes is None
+    if axes is not None:
+        axes = list(axes)
+        if len(axes) != len(metrics):
+            raise ValueError(f"axes: give one axis per metric ({len(metrics)}), got {len(axes)}")
+        fig = axes[0].figure
+    elif stacked:
         fig, axes = plt.subplots(len(metrics), 1, figsize=figsize or (max(6.0, 0.35 * nk * len(groups) + 2), 2.6 * len(metrics)),
                                  squeeze=False)  # fmt: skip
         axes = axes[:, 0]
@@ -117,9 +124,12 @@ def metric_boxes(results: dict, metrics=("dtw", "fmd", "fall"), kinds=None, titl
         if metric == "fall":
             ax.set_ylim(0, 105)
         ax.grid(axis="y", alpha=0.3)
-    axes[0].legend(fontsize=8, loc="best")
+    if legend:
+        axes[0].legend(fontsize=8, loc="best")
     if title:
         fig.suptitle(title)
+    if not own_axes:
+        return fig
     fig.tight_layout()
     return fig
 
