@@ -336,9 +336,9 @@ def load(names, split: str | None = "train", max_fall_rate: float | None = None,
                      cond_ranges=ranges, meta=entries)  # fmt: skip
 
 
-def as_float_array(x, name: str) -> np.ndarray:
-    """``x`` as a finite 2-D float32 array, else ValueError naming ``name``."""
-    a = np.asarray(x, dtype=np.float32)
+def as_float_array(x, name: str, dtype=np.float32) -> np.ndarray:
+    """``x`` as a finite 2-D array of ``dtype`` (one row for a 1-D ``x``), else ValueError naming ``name``."""
+    a = np.asarray(x, dtype=dtype)
     if a.ndim == 1:
         a = a[None]
     if a.ndim != 2:

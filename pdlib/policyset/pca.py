@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pdlib.policyset.dataset import as_float_array
 from pdlib.rl.policy import Layout, check_layout
 
 ####################################################################################################
@@ -36,14 +37,7 @@ from pdlib.rl.policy import Layout, check_layout
 def _theta_and_layout(x, what: str = "theta") -> tuple[np.ndarray, Layout | None]:
     """``(N, D)`` float64 and the layout (None for a bare array) of a PolicySet or an array."""
     layout = getattr(x, "layout", None)
-    theta = getattr(x, "theta", x)
-    a = np.asarray(theta, dtype=np.float64)
-    if a.ndim == 1:
-        a = a[None]
-    if a.ndim != 2:
-        raise ValueError(f"{what} must be (N, D) flat parameter vectors, got shape {a.shape}")
-    if not np.isfinite(a).all():
-        raise ValueError(f"{what} contains NaN or inf")
+    a = as_float_array(getattr(x, "theta", x), what, np.float64)  # (N, D) flat parameter vectors
     return a, (check_layout(layout) if layout is not None else None)
 
 
