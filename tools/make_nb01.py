@@ -271,5 +271,7 @@ md(r"""
 """)
 
 nb = nbf.v4.new_notebook(cells=cells, metadata={"kernelspec": {"name": "python3", "display_name": "Python 3"}})
+for i, c in enumerate(nb.cells):  # stable cell ids: regenerating an unchanged notebook changes nothing
+    c.id = f"cell-{i:02d}"
 nbf.write(nb, "notebooks/01_cnp_regularization_pca.ipynb")
 print("wrote notebooks/01_cnp_regularization_pca.ipynb")

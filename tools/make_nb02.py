@@ -202,5 +202,7 @@ md(r"""
 """)
 
 nb = nbf.v4.new_notebook(cells=cells, metadata={"kernelspec": {"name": "python3", "display_name": "Python 3"}})
+for i, c in enumerate(nb.cells):  # stable cell ids: regenerating an unchanged notebook changes nothing
+    c.id = f"cell-{i:02d}"
 nbf.write(nb, "notebooks/02_compact_policy_training.ipynb")
 print("wrote notebooks/02_compact_policy_training.ipynb")

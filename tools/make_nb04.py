@@ -326,5 +326,7 @@ md(r"""
 """)
 
 nb = nbf.v4.new_notebook(cells=cells, metadata={"kernelspec": {"name": "python3", "display_name": "Python 3"}})
+for i, c in enumerate(nb.cells):  # stable cell ids: regenerating an unchanged notebook changes nothing
+    c.id = f"cell-{i:02d}"
 nbf.write(nb, "notebooks/04_morphology_terrain_sampling.ipynb")
 print("wrote notebooks/04_morphology_terrain_sampling.ipynb")
