@@ -296,12 +296,11 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from pdlib.evaluation import evaluate
     from pdlib.rl import policy
 
+    over = {k: getattr(args, k) for k in ("morph", "motion", "terrain") if getattr(args, k)}
+    if args.save and over:
+        raise ValueError(f"--save keeps the policy's own evaluation in its file: drop --{' --'.join(over)} "
+                         "(an evaluation on another body, clip or terrain is not its own)")
     pol = policy.load(policy.resolve(args.file))
-    over = {}
-    if args.morph:
-        over["morph"] = args.morph
-    if args.motion:
-        over["motion"] = args.motion
     summary = evaluate.summary(pol, n=args.rollouts, seconds=args.seconds, seed=args.seed, progress=not args.json,
                                motion_metrics=not args.no_motion_metrics, **over)  # fmt: skip
     summary = dict(policy=str(args.file), **summary)
@@ -319,6 +318,7 @@ def _add_eval(sub) -> None:
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--morph", type=body_arg, default=None, help="run on another body (the naive default-policy baseline)")
     p.add_argument("--motion", type=motion_arg, default=None, help="score against another clip (e.g. a standing policy on walk)")
+    p.add_argument("--terrain", type=terrain_arg, default=None, help="run on rough ground: 'SCALE,DEPTH[,SEED]'")
     p.add_argument("--json", action="store_true", help="print one JSON line")
     p.add_argument("--save", action="store_true", help="store the result in the policy file's metadata")
     p.add_argument("--no-motion-metrics", action="store_true", help="skip DTW and FMD (faster)")

@@ -95,3 +95,12 @@ def test_reproduce_quick_makes_every_registered_figure_and_the_gallery(figdir):
     gallery = (figdir / "README.md").read_text()
     assert all(f"--only {key}`" in gallery for key in reproduce.FIGURES)
     assert all(p.stat().st_size > 1000 for p in made)
+
+
+def test_eval_on_rough_ground(capsys):
+    import json
+
+    assert cli.main(["eval", "base/tpose", "--terrain", "0.5,0.2,3", "--rollouts", "2", "--seconds", "0.5",
+                     "--no-motion-metrics", "--json"]) == 0  # fmt: skip
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["rollouts"] == 2 and 0.0 <= out["fall_rate"] <= 1.0

@@ -7,7 +7,8 @@ from pdlib.cli import main
 BAD = [
     "eval base/walk --seconds -1", "eval base/walk --seconds 0", "eval base/walk --seconds nan",
     "eval base/walk --rollouts 0", "eval base/walk --rollouts 2.5", "eval base/walk --morph Z",
-    "eval base/walk --motion moonwalk", "eval nosuch/policy", "eval bad.policy",
+    "eval base/walk --motion moonwalk", "eval nosuch/policy", "eval bad.policy", "eval base/walk --terrain 9,9",
+    "eval base/walk --morph D --save", "eval base/walk --terrain 0.5,0.1 --save",
     "train --cnp-lambda -1 --out r", "train --max-minutes -1 --out r", "train --max-minutes 0 --out r",
     "train --morph Z --out r", "train --motion moonwalk --out r", "train --samples 0 --out r",
     "train --samples lots --out r", "train --num-envs 0 --out r", "train --terrain 9,9 --out r",

@@ -293,10 +293,13 @@ def move_slider(page, i: int, timeout: float) -> str:
     page.evaluate(_MARK_OLD_JS, i)
     key = "ArrowLeft" if before_val is not None and vmax is not None and float(before_val) >= float(vmax) else "ArrowRight"
     handle.focus()
-    handle.press(key)
-    after_val = handle.get_attribute("aria-valuenow")
+    after_val, presses = before_val, 0
+    while after_val == before_val and presses < 25:  # a fine step (0.005 on a 1.4-2.0 m range) shows in
+        handle.press(key)                           # aria-valuenow, which has fewer digits, after a few
+        presses += 1
+        after_val = handle.get_attribute("aria-valuenow")
     if after_val == before_val:
-        raise AssertionError(f"slider {name!r}: {key} did not change its value ({before_val})")
+        raise AssertionError(f"slider {name!r}: {presses} x {key} did not change its value ({before_val})")
     old_srcs = {(m["src"], m["len"]) for m in before}
     deadline = time.monotonic() + timeout
     while True:
