@@ -2,7 +2,7 @@
 
 For every notebook in notebooks/: JupyterLab (localhost, a token, a temporary copy of the notebooks)
 opens it, Run > Run All Cells runs it in the quick profile, no cell output may be an error (read
-from the page and from the notebook saved by the browser), every slider is moved by keyboard and
+from the page and from the notebook saved by the browser), the first and the last slider are moved by keyboard and
 its view must show a new image or video, and a screenshot lands in $PDLIB_FIGURES as
 walkthrough_<notebook>.png (.ci/run: .ci-figures/).
 

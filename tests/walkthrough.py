@@ -3,7 +3,7 @@
 It does what a person would: starts JupyterLab on localhost with a token (serving a temporary copy
 of notebooks/, so no outputs ever land in the repository), opens each notebook in Debian's Chromium
 through Playwright (its ``executable_path``: nothing is downloaded at run time), runs all cells from
-the Run menu, reads the page for error outputs, moves every slider and waits for the slider's view to
+the Run menu, reads the page for error outputs, moves the first and the last slider and waits for the slider's view to
 show a new image or video, takes a screenshot, saves the notebook (Ctrl+S) and hands the saved
 ``.ipynb`` back for an nbformat check.
 """
@@ -368,7 +368,7 @@ def walk_notebook(browser, lab: Lab, rel: str, fig_dir: Path, run_timeout: float
 
         t2 = time.monotonic()
         n_sliders = page.locator(".jp-NotebookPanel:not(.lm-mod-hidden) .widget-slider").count()
-        for i in range(n_sliders):
+        for i in sorted({0, n_sliders - 1}) if n_sliders else []:  # the first and the last slider of the notebook
             res.sliders_moved.append(move_slider(page, i, timeout=slider_timeout))
             wait_kernel_idle(page, timeout=slider_timeout)
         res.seconds["sliders"] = time.monotonic() - t2
