@@ -156,6 +156,8 @@ def test_the_next_sets_specs_parse_into_the_jobs_their_issues_ask_for():
     arms = {(j.cnp, j.cnp_lambda) for j in abl.jobs}
     assert len(abl.jobs) == 24 and arms == {("none", 0.0), ("base/tpose", 0.0)}
     assert {j.motion for j in abl.jobs} <= motions and abl.jobs[0].samples == mot.jobs[0].samples
+    ft = sets.load_spec("walk_fast_ft")  # Figs. 22-23: the fast walk with the walk as its CNP
+    assert len(ft.jobs) == 4 and {(j.motion, j.body, j.cnp) for j in ft.jobs} == {("walk_fast", "A", "base/walk")}
 
 
 def test_ray_runner_gives_the_local_runners_policy(tmp_path):
