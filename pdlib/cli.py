@@ -139,7 +139,8 @@ def _cmd_dm_train(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     overrides = {k: v for k, v in dict(size=args.size, steps=args.steps, batch_size=args.batch_size, lr=args.lr,
-                                        seed=args.seed, chunk_size=args.chunk_size).items() if v is not None}  # fmt: skip
+                                        seed=args.seed, chunk_size=args.chunk_size,
+                                        normalization=args.normalization).items() if v is not None}  # fmt: skip
     cond = args.cond or ("onehot" if args.cond_kind == "motion" else "scalar")
     cfg = dm.TrainConfig.for_profile(profile, cond=cond, diffusion=DiffusionConfig(target=args.target), **overrides)
     out = Path(args.out or f"runs/dm_{profile}")
@@ -232,6 +233,8 @@ def _add_dm(sub) -> None:
     t.add_argument("--batch-size", type=pos_int, default=None)
     t.add_argument("--lr", type=pos_float, default=None)
     t.add_argument("--chunk-size", type=pos_int, default=None, help="split layers into tokens of at most this many numbers")
+    t.add_argument("--normalization", choices=("global", "token", "param"), default=None,
+                   help="min-max range of the weights: over the whole set (paper), per token or per number")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_dm_train)
 

@@ -77,7 +77,7 @@ def test_tokenizer_rejects_bad_input():
         LayerTokenizer([("a", (2,)), ("a", (3,))])
 
 
-@pytest.mark.parametrize("granularity", ["global", "token"])
+@pytest.mark.parametrize("granularity", ["global", "token", "param"])
 def test_minmax_maps_training_set_to_unit_range_and_back_exactly(granularity):
     tok = LayerTokenizer(COMPACT_LAYOUT)
     theta = synthetic_policy_set(6, seed=1).theta  # float32
@@ -85,6 +85,10 @@ def test_minmax_maps_training_set_to_unit_range_and_back_exactly(granularity):
     x = norm.normalize(torch.from_numpy(theta).double())
     if granularity == "global":
         assert x.min().item() == -1.0 and x.max().item() == 1.0
+    elif granularity == "param":  # every number spans [-1, 1] over the set
+        varies = theta.max(0) > theta.min(0)
+        np.testing.assert_allclose(x.min(0).values.numpy()[varies], -1.0, atol=1e-12)
+        np.testing.assert_allclose(x.max(0).values.numpy()[varies], 1.0, atol=1e-12)
     else:
         for piece in tok.split(x):
             assert piece.min().item() == pytest.approx(-1.0, abs=1e-15)

@@ -50,7 +50,8 @@ class TrainConfig:
     chunk_size: int | None = None
     """Largest layer token in numbers; None = one token per weight matrix / bias (paper)."""
     normalization: str = "global"
-    """Min-max granularity: "global" (paper: over the whole training set) or "token"."""
+    """Min-max granularity: "global" (paper: over the whole training set), "token" or "param"
+    (each number's own range: :class:`~pdlib.diffusion.tokens.MinMaxNormalizer`)."""
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
     """Noise schedule and target (paper: 300 steps, linear 1e-4..1e-2)."""
     steps: int = 6000

@@ -156,16 +156,21 @@ class MinMaxNormalizer:
 
     ``x_n = 2 (x - lo) / (hi - lo) - 1`` and back ``x = (x_n + 1) / 2 (hi - lo) + lo``, computed in
     float64. ``granularity="global"`` (the paper's reading: one min and one max over the whole
-    training set) or ``"token"`` (one pair per token, useful when layers differ in scale).
+    training set), ``"token"`` (one pair per token, useful when layers differ in scale) or
+    ``"param"`` (one pair per number: each weight's own range over the training policies). For a
+    set fine-tuned from one CNP the policies differ by about 1 % of the global range (walk_morph:
+    a variance of 5.6e-4 in global units), so under the global map the forward process buries
+    what tells them apart in the first few noise levels; per number, that difference spans
+    [-1, 1] (``docs/diffusion-notes.md``).
 
     Exactness: float32 ``theta`` normalised to float64 and back, then cast to float32, returns the
     very same bits (the float64 error is ~1e-16, far below a float32 ulp). The model itself runs in
     float32, where the round trip is exact to a few float32 ulps of ``hi - lo``.
     """
 
-    def __init__(self, granularity: Literal["global", "token"] = "global"):
-        if granularity not in ("global", "token"):
-            raise ValueError(f"granularity must be 'global' or 'token', got {granularity!r}")
+    def __init__(self, granularity: Literal["global", "token", "param"] = "global"):
+        if granularity not in ("global", "token", "param"):
+            raise ValueError(f"granularity must be 'global', 'token' or 'param', got {granularity!r}")
         self.granularity = granularity
         self.lo: torch.Tensor | None = None  # (D,) float64, broadcast per number
         self.hi: torch.Tensor | None = None  # (D,) float64
@@ -176,12 +181,14 @@ class MinMaxNormalizer:
         hi = torch.empty(tokenizer.dim, dtype=torch.float64)
         if self.granularity == "global":
             lo[:], hi[:] = theta.min(), theta.max()
+        elif self.granularity == "param":
+            lo[:], hi[:] = theta.min(0).values, theta.max(0).values
         else:
             for s in tokenizer.specs:
                 part = theta[:, s.start : s.start + s.size]
                 lo[s.start : s.start + s.size] = part.min()
                 hi[s.start : s.start + s.size] = part.max()
-        # A constant token (hi == lo) would divide by zero; give it unit half-range instead.
+        # A constant token or number (hi == lo) would divide by zero; give it unit half-range instead.
         hi = torch.where(hi > lo, hi, lo + 2.0)
         self.lo, self.hi = lo, hi
         return self
