@@ -175,3 +175,14 @@ def test_the_slow_and_fast_walks_are_the_walk_time_warped():
     assert {"walk_slow", "walk_fast", "tpose"} <= set(M.known_motions())
     with pytest.raises(ValueError, match="time-warped"):
         M.load_clip("walk_sideways")
+
+
+def test_time_warp_by_name_matches_time_warp_and_refuses_bad_names():
+    a = M.load_clip("walk@1.15x")
+    b = M.time_warp(M.load_clip("walk"), 1.15)
+    assert a.name == "walk@1.15x" and a.loop and np.array_equal(a.qpos, b.qpos)
+    assert M.warp_of("walk_fast@0.5x") == ("walk_fast", 0.5) and M.warp_of("walk") is None
+    assert M.is_known_motion("run@2x") and not M.is_known_motion("moonwalk@2x") and not M.is_known_motion("walk@20x")
+    for bad, msg in (("walk@fast", "BASE@SPEEDx"), ("moonwalk@1.1x", "not a clip"), ("walk@0.01x", r"\[0.1, 10\]")):
+        with pytest.raises(ValueError, match=msg):
+            M.load_clip(bad)

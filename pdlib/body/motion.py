@@ -69,8 +69,39 @@ of its own (the slow and fast walks of paper Sec. 5.3, neighbours of the walk in
 
 def known_motions() -> list[str]:
     """Every motion name a policy may imitate: the clips found, the :data:`DERIVED_MOTIONS` and
-    ``"tpose"`` (the CNP's)."""
+    ``"tpose"`` (the CNP's). Any of them but ``tpose`` may also be time-warped by name
+    (:func:`warp_of`)."""
     return available_clips() + sorted(DERIVED_MOTIONS) + ["tpose"]
+
+
+def warp_of(name: str) -> tuple[str, float] | None:
+    """``(base, speed)`` of a time-warped motion name ``"BASE@SPEEDx"`` (``"walk@1.15x"``: the
+    walk played 1.15x faster; the clock an interpolated policy between the walk and the fast
+    walk runs on, notebook 05), else None. ValueError for a malformed or unknown one."""
+    if not isinstance(name, str) or "@" not in name:
+        return None
+    base, _, rest = name.partition("@")
+    try:
+        if not rest.endswith("x"):
+            raise ValueError
+        speed = float(rest[:-1])
+    except ValueError:
+        raise ValueError(f"a time-warped motion is named BASE@SPEEDx (walk@1.15x), got {name!r}") from None
+    if base not in available_clips() and base not in DERIVED_MOTIONS:
+        raise ValueError(f"{name!r}: {base!r} is not a clip or derived motion ({', '.join(known_motions()[:-1])})")
+    if not (np.isfinite(speed) and 0.1 <= speed <= 10.0):
+        raise ValueError(f"{name!r}: the speed must be in [0.1, 10]")
+    return base, speed
+
+
+def is_known_motion(name) -> bool:
+    """True for a name of :func:`known_motions` or a valid time warp of one (:func:`warp_of`)."""
+    if name in known_motions():
+        return True
+    try:
+        return warp_of(name) is not None
+    except ValueError:
+        return False
 
 
 def _quat_yup_to_zup(q: np.ndarray) -> np.ndarray:
@@ -267,10 +298,14 @@ def load_clip(name: str) -> MotionClip:
 
     A ball joint of a cyclic clip whose Euler angles wind by whole turns over a cycle is re-fitted
     not to wind (:func:`unwind_hinges`); of the 15 clips only dance_a's right shoulder does. A name
-    of :data:`DERIVED_MOTIONS` gives its clip time-warped (``"walk_fast"``: the walk at 1.3x)."""
+    of :data:`DERIVED_MOTIONS` gives its clip time-warped (``"walk_fast"``: the walk at 1.3x), and
+``"walk@1.15x"`` any such warp (:func:`warp_of`)."""
     if name in DERIVED_MOTIONS:
         base, speed = DERIVED_MOTIONS[name]
         return time_warp(load_clip(base), speed).replace(name=name)
+    warp = warp_of(name)
+    if warp is not None:
+        return time_warp(load_clip(warp[0]), warp[1]).replace(name=name)
     frames, loop = _load_raw(str(name).removeprefix("humanoid3d_"))
     dt = float(np.median(frames[:, 0]))
     root_pos = frames[:, 1:4][:, [0, 2, 1]] * np.array([1.0, -1.0, 1.0])  # (x, -z, y)

@@ -267,8 +267,7 @@ def _motion(v):
         return "a string"
     from pdlib.body import motion as M
 
-    known = M.known_motions()
-    return None if v in known else f"a known motion ({', '.join(known)})"
+    return None if M.is_known_motion(v) else f"a known motion ({', '.join(M.known_motions())}) or a time warp of one (walk@1.15x)"
 
 
 def _morphology(v):
