@@ -1,0 +1,272 @@
+"""Policies between two motions, measured along the way (paper Sec. 5.3, Figs. 13-16 and 22-23).
+
+A *path* is a list of policies at s = 0, 0.1, ..., 1 between an end policy ``a`` (s = 0) and an
+end policy ``b`` (s = 1). This module makes the direct one, :func:`weight_policy`: the weights
+``(1 - s) theta_a + s theta_b`` (paper Fig. 13: between independently trained walk and fast walk
+it breaks in the middle; Figs. 22-23: between the walk and a fast walk fine-tuned from it, it
+does not), and measures any path point by point (:func:`measure_path`): fall rate, forward root
+speed and step frequency (:mod:`pdlib.evaluation.gait`) and DTW against the nearer end's clip.
+
+Every policy of a path runs on a *clock*, the clip whose phase it observes
+(:func:`clock_motion`): the ends' own clips, and in between, for two time warps of one clip (the
+walk at 1x, the fast walk at 1.3x), that clip played at the interpolated speed
+(``walk@1.15x`` at s = 0.5); for two unrelated motions, the nearer end's.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pdlib.config import get_profile
+
+
+@dataclass
+class PathConfig:
+    """How :func:`measure_path` measures each point of a path."""
+
+    points: int = 11
+    """values of s over [0, 1] (11: 0, 0.1, ..., 1)"""
+    rollouts: int = 64
+    """seeded rollouts per point (the issue: 64)"""
+    seconds: float = 10.0
+    """length of a rollout, seconds"""
+    seed: int = 0
+    """seed of the rollouts (start frames and noise): the same at every point"""
+
+    @classmethod
+    def for_profile(cls, profile: str | None = None, **overrides) -> "PathConfig":
+        """``full``: 11 points x 64 rollouts of 10 s; ``quick``: 3 points x 8 rollouts of 4 s."""
+        base = dict(points=3, rollouts=8, seconds=4.0) if get_profile(profile) == "quick" else {}
+        base.update(overrides)
+        return cls(**base)
+
+    def __post_init__(self):
+        if self.points < 2 or self.rollouts < 1 or not self.seconds > 0:
+            raise ValueError(f"points >= 2, rollouts >= 1 and seconds > 0, got {self.points}, {self.rollouts}, "
+                             f"{self.seconds}")  # fmt: skip
+
+
+####################################################################################################
+# Clocks and direct interpolation
+####################################################################################################
+
+
+def base_speed(motion: str) -> tuple[str, float]:
+    """``(clip, speed)`` a motion plays: ``("walk", 1.3)`` for ``walk_fast`` and ``walk@1.3x``,
+    ``("run", 1.0)`` for ``run``."""
+    from pdlib.body import motion as M
+
+    if motion in M.DERIVED_MOTIONS:
+        return M.DERIVED_MOTIONS[motion]
+    warp = M.warp_of(motion)
+    if warp is not None:
+        base, speed = base_speed(warp[0])
+        return base, speed * warp[1]
+    return motion, 1.0
+
+
+def clock_motion(motion_a: str, motion_b: str, s: float) -> str:
+    """The motion a policy at ``s`` between ends imitating ``motion_a`` and ``motion_b`` observes:
+    the ends' own at s = 0 and 1; for two speeds of one clip, that clip at the interpolated speed
+    (``clock_motion("walk", "walk_fast", 0.5) == "walk@1.15x"``); else the nearer end's."""
+    if not 0.0 <= s <= 1.0:
+        raise ValueError(f"s must lie in [0, 1], got {s}")
+    if motion_a == motion_b or s == 0.0:
+        return motion_a
+    if s == 1.0:
+        return motion_b
+    (ca, ka), (cb, kb) = base_speed(motion_a), base_speed(motion_b)
+    if ca != cb or ca == "tpose":
+        return motion_a if s < 0.5 else motion_b
+    k = (1.0 - s) * ka + s * kb
+    return ca if abs(k - 1.0) < 1e-9 else f"{ca}@{k:.6g}x"
+
+
+def policy_id(pol) -> str:
+    """A short name of a policy for a path's record: its name or file, and its weights' SHA-256."""
+    h = hashlib.sha256(np.ascontiguousarray(pol.theta, dtype=np.float32).tobytes()).hexdigest()[:16]
+    return f"{pol.meta.get('name', 'policy')}:{h}"
+
+
+def weight_policy(pol_a, pol_b, s: float, name: str | None = None):
+    """The policy ``(1 - s) theta_a + s theta_b`` (paper Fig. 13), on the ends' body and terrain,
+    on :func:`clock_motion`'s clock, everything else as ``pol_a``'s. ValueError when the ends
+    differ in layout, input normalisation, body or terrain."""
+    import copy
+
+    import torch
+
+    from pdlib.diffusion.interpolate import lerp
+    from pdlib.rl import policy as P
+
+    la, lb = pol_a.actor.layout(), pol_b.actor.layout()
+    if la != lb:
+        raise ValueError(f"the two policies have different layouts ({la[0]} ... and {lb[0]} ...): they cannot be "
+                         "interpolated weight by weight")  # fmt: skip
+    na, nb = pol_a.actor.norm, pol_b.actor.norm
+    if (na is None) != (nb is None) or (na is not None and not (torch.equal(na.mean, nb.mean) and torch.equal(na.var, nb.var))):
+        raise ValueError("the two policies normalise their inputs differently: interpolate compact actors (whose "
+                         "normalisation is part of theta), or two with the same normalisation")  # fmt: skip
+    from pdlib.sim.env import EnvConfig
+
+    ea, eb = EnvConfig.from_meta(pol_a.meta), EnvConfig.from_meta(pol_b.meta)
+    for key in ("morph", "terrain", "reward", "substeps", "heading"):
+        va, vb = getattr(ea, key), getattr(eb, key)
+        if va != vb:
+            raise ValueError(f"the two policies differ in {key!r} ({va!r} and {vb!r}): a path runs on one body and "
+                             "terrain, with one observation")  # fmt: skip
+    actor = copy.deepcopy(pol_a.actor)
+    actor.set_theta(lerp(pol_a.theta, pol_b.theta, float(s)).astype(np.float32))
+    actor.eval()
+    meta = dict(pol_a.meta, motion=clock_motion(pol_a.motion, pol_b.motion, float(s)),
+                name=name or f"lerp-{s:g}", interpolated=dict(a=policy_id(pol_a), b=policy_id(pol_b), s=float(s)))  # fmt: skip
+    return P.Policy(actor, meta)
+
+
+####################################################################################################
+# Measuring a path
+####################################################################################################
+
+
+def end_dtw(rec: dict, morph, end_motion: str, start_phase) -> np.ndarray:
+    """(n,) DTW (metres) of each recorded rollout against ``end_motion``'s clip over the same
+    number of frames, from the same phase of the clip, realigned to the rollout's start
+    (NaN for a rollout shorter than 2 frames)."""
+    from pdlib.body import motion as M
+    from pdlib.evaluation import metrics as Mx
+    from pdlib.sim.env import CONTROL_HZ, load_reference_clip
+
+    clip = load_reference_clip(end_motion, morph)
+    centres = M.cube_centres(morph)
+    out = np.full(len(rec["sim_pos"]), np.nan)
+    sims, refs, idx = [], [], []
+    for i, (p, q) in enumerate(zip(rec["sim_pos"], rec["sim_quat"])):
+        if len(p) < 2:
+            continue
+        sim = M.point_cloud_from_poses(p, q, centres)
+        t = start_phase[i] * clip.duration + np.arange(len(p)) / CONTROL_HZ
+        ref = M.point_cloud(clip.sample(t), morph)
+        sims.append(sim)
+        refs.append(Mx.align_point_cloud(ref, sim))
+        idx.append(i)
+    if idx:
+        out[idx] = [Mx.dtw_distance(a, b) for a, b in zip(sims, refs)]
+    return out
+
+
+def measure_point(pol, cfg: PathConfig, dtw_motion: str | None = None) -> dict:
+    """Fall rate, per-rollout forward speed (m/s), step frequency (steps/s) and DTW (m) against
+    ``dtw_motion``'s clip (default the policy's own) of ``cfg.rollouts`` seeded rollouts, with
+    their medians over the rollouts that did not fall (None when all fell); plain JSON types."""
+    from pdlib.evaluation import evaluate as E
+    from pdlib.evaluation import gait
+
+    t0 = time.perf_counter()
+    res = E.rollouts(pol, n=cfg.rollouts, seconds=cfg.seconds, seed=cfg.seed, record=True)
+    g = gait.gait(res)
+    morph = E.env_config_for(pol).morph
+    dtw = end_dtw(res, morph, dtw_motion or pol.motion, res["start_phase"])
+    ok = ~res["fell"]
+
+    def med(x):
+        x = np.asarray(x, float)[ok]
+        x = x[np.isfinite(x)]
+        return round(float(np.median(x)), 6) if len(x) else None
+
+    def plain(x):
+        return [None if not np.isfinite(v) else round(float(v), 6) for v in np.asarray(x, float)]
+
+    return dict(motion=pol.motion, dtw_motion=dtw_motion or pol.motion, fall_rate=float(res["fall_rate"]),
+                forward_speed=med(g["forward_speed"]), step_frequency=med(g["step_frequency"]), dtw=med(dtw),
+                per_rollout=dict(fell=[int(f) for f in res["fell"]], forward_speed=plain(g["forward_speed"]),
+                                 step_frequency=plain(g["step_frequency"]), dtw=plain(dtw)),
+                wall_s=round(time.perf_counter() - t0, 2))  # fmt: skip
+
+
+def measure_path(make_policy, motion_a: str, motion_b: str, cfg: PathConfig | None = None, label: str = "",
+                 cache=None, key: dict | None = None, progress: bool = True) -> dict:  # fmt: skip
+    """``make_policy(s)`` at every s of the grid, each measured by :func:`measure_point` with DTW
+    against the nearer end's clip (``motion_a`` for s < 0.5, else ``motion_b``).
+
+    ``cache``: a folder where the result is kept as ``path_<label>_<hash>.json`` under ``key``
+    (everything the policies depend on, e.g. the ends' :func:`policy_id`, plus the config) and
+    read back when it is unchanged. Returns ``{"label", "key", "s", "points": [...],
+    "thetas" (not stored: the policies' weights, for the PCA paths), "wall_s"}``."""
+    from tqdm.auto import tqdm
+
+    from pdlib.config import atomic_path
+    from pdlib.diffusion.interpolate import interpolation_grid
+
+    cfg = cfg or PathConfig.for_profile()
+    s_grid = interpolation_grid(cfg.points)
+    full_key = dict(key or {}, label=label, motions=[motion_a, motion_b], settings=asdict(cfg))
+    digest = hashlib.sha256(json.dumps(full_key, sort_keys=True).encode()).hexdigest()
+    path = Path(cache) / f"path_{label or 'path'}_{digest[:16]}.json" if cache is not None else None
+    pols = [make_policy(float(s)) for s in s_grid]
+    thetas = np.stack([p.theta for p in pols])
+    if path is not None and path.is_file():
+        got = json.loads(path.read_text())
+        if got.get("key_sha256") == digest:
+            got["thetas"] = thetas
+            return got
+    t0 = time.perf_counter()
+    points = []
+    for s, pol in zip(tqdm(s_grid, desc=label or "path", unit="point", disable=not progress), pols):
+        r = measure_point(pol, cfg, dtw_motion=motion_a if s < 0.5 else motion_b)
+        r["s"] = float(s)
+        points.append(r)
+    out = dict(label=label, key=full_key, key_sha256=digest, s=s_grid.tolist(), points=points,
+               wall_s=round(time.perf_counter() - t0, 1))  # fmt: skip
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(out))
+    out["thetas"] = thetas
+    return out
+
+
+def path_summary(result: dict) -> dict:
+    """The numbers the issue asks of a path: the worst fall rate and where, and whether forward
+    speed rises with s (Spearman rho over the points, NaN points left out)."""
+    from scipy.stats import spearmanr
+
+    s = np.array(result["s"])
+    falls = np.array([p["fall_rate"] for p in result["points"]])
+    speed = np.array([np.nan if p["forward_speed"] is None else p["forward_speed"] for p in result["points"]])
+    ok = np.isfinite(speed)
+    rho = float(spearmanr(s[ok], speed[ok]).statistic) if ok.sum() >= 3 else float("nan")
+    worst = int(np.argmax(falls))
+    return dict(label=result["label"], max_fall_rate=float(falls[worst]), worst_s=float(s[worst]),
+                speed_spearman=rho, speed_ends=[float(speed[0]), float(speed[-1])])  # fmt: skip
+
+
+def plot_paths(results: list[dict], name: str = "fig13_14_interpolation"):
+    """Fall rate, forward speed, step frequency and DTW against s, one line per path;
+    saved as ``figures/<name>.png``. Returns ``(fig, png path)``."""
+    import matplotlib.pyplot as plt
+
+    from pdlib.figures.plots import save_figure
+
+    panels = (("fall_rate", "fall rate (%)", 100.0), ("forward_speed", "forward speed (m/s)", 1.0),
+              ("step_frequency", "steps per second", 1.0), ("dtw", "DTW to the nearer end (m)", 1.0))  # fmt: skip
+    fig, axes = plt.subplots(1, 4, figsize=(15, 3.4))
+    for r in results:
+        for ax, (k, title, scale) in zip(axes, panels):
+            y = [np.nan if p[k] is None else scale * p[k] for p in r["points"]]
+            ax.plot(r["s"], y, marker="o", ms=3, label=r["label"])
+    for ax, (_, title, _) in zip(axes, panels):
+        ax.set_xlabel("s")
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    n = results[0]["key"]["settings"]["rollouts"] if results else 0
+    fig.suptitle(f"Interpolating between two policies ({n} rollouts per point; medians over rollouts that did not fall)",
+                 fontsize=11)  # fmt: skip
+    fig.tight_layout()
+    return fig, save_figure(fig, name)
