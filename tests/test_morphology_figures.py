@@ -128,6 +128,11 @@ def test_compare_methods_end_to_end_with_a_missing_rl_policy(tiny, figdir, monke
         with pytest.raises(pytest.fail.Exception):
             MO.compare_methods(model, dataclasses.replace(cfg, seed=1), set_name=spec, cache=root / "cache",
                                progress=False, log=None)  # fmt: skip
+        # another list of bodies is another result, but each (body, method) is read back from its entry
+        one = MO.compare_methods(model, dataclasses.replace(cfg, bodies=("A+J",)), set_name=spec, cache=root / "cache",
+                                 progress=False, log=None)  # fmt: skip
+        assert one["bodies"]["A+J"] == res["bodies"]["A+J"]
+    assert len(list((root / "cache" / "fig11_tiny_morph_entries").glob("*.json"))) == 9
 
     rows = MO.summary_table(res)
     assert len(rows) == 9 + 5  # 5 + 4 (body, method) rows, one "all" row per method

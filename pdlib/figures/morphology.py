@@ -277,6 +277,19 @@ def _key_hash(key: dict) -> str:
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()
 
 
+def _entry_path(result_path: Path, key: dict, body: str, method: str) -> Path:
+    """Where one (body, method) measurement is kept beside the whole result, under a key of what
+    it alone depends on: so a new RL test policy or another list of bodies re-measures only what
+    changed. Rollout settings but not the lists of bodies and methods; the model for the methods
+    made from it, the file for ``rl`` and ``default``."""
+    settings = {k: v for k, v in key["settings"].items() if k not in ("bodies", "methods")}
+    made_by = {"rl": key["rl"].get(body), "default": key["cnp_sha256"]}.get(method, key["model_sha256"])
+    if method != "generated":
+        settings = {k: v for k, v in settings.items() if k not in ("sample_seed", "ddim_steps")}
+    e = dict(set=key["set"], spec_sha256=key["spec_sha256"], settings=settings, body=body, method=method, made_by=made_by)
+    return result_path.parent / f"{result_path.stem.rsplit('_', 1)[0]}_entries" / f"{body}_{method}_{_key_hash(e)[:16]}.json"
+
+
 def compare_methods(model, cfg: CompareConfig | None = None, set_name=SET, cache=None, progress: bool = True,
                     log=print) -> dict:  # fmt: skip
     """Every method of ``cfg.methods`` on every test body of ``cfg.bodies``: per-rollout DTW, FMD,
@@ -315,6 +328,10 @@ def compare_methods(model, cfg: CompareConfig | None = None, set_name=SET, cache
     bar = tqdm(pairs, desc="fig11", unit="policy", disable=not progress)
     for body, method in bar:
         bar.set_postfix_str(f"{body} {method}")
+        entry = None if path is None else _entry_path(path, key, body, method)
+        if entry is not None and entry.is_file():
+            out["bodies"][body][method] = json.loads(entry.read_text())
+            continue
         try:
             pol, over = method_policy(method, tbs[body], model, cfg, key["cnp"])
         except MissingPolicy as e:
@@ -324,7 +341,12 @@ def compare_methods(model, cfg: CompareConfig | None = None, set_name=SET, cache
             continue
         r = measure(pol, cfg, encoder, fmd_refs, **over)
         r["policy"] = _describe(pol, method, over)
+        r = json.loads(json.dumps(r))
         out["bodies"][body][method] = r
+        if entry is not None:
+            entry.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_path(entry) as tmp:
+                tmp.write_text(json.dumps(r))
     bar.close()
     out["wall_s"] = round(time.perf_counter() - t0, 1)
     out = json.loads(json.dumps(out))  # the same plain types as a cached result (tuples become lists)
