@@ -58,6 +58,9 @@ def measure(pd, rollouts: int, seeds=(0, 1, 2)) -> dict:
     mean_mse = float(((zv - zt.mean(0)) ** 2).mean())
     body_of = [m.get("condition", {}).get("body") for m in ps.meta]
     nn_train = float(np.median(MEM.training_nn_distances(ps.theta)))
+    pair = np.linalg.norm(ps.theta[:, None] - ps.theta[None], axis=-1)[np.triu_indices(len(ps), 1)]
+    lo, hi = ps.theta.min(), ps.theta.max()
+    var_global = float(((2 * (ps.theta - lo) / (hi - lo) - 1).var(0)).mean())  # the paper's map, across policies
     samples, spread, same, rel = {}, [], [], []
     for body in TRAIN_BODIES + FALL_BODIES:
         if body in samples:
@@ -76,6 +79,8 @@ def measure(pd, rollouts: int, seeds=(0, 1, 2)) -> dict:
         falls[body] = E.rollouts(pol, n=rollouts, seconds=10.0, seed=0)["fall_rate"]
     return dict(normalization=granularity, train_policies=len(ps), val_policies=len(pd.val_set), step=pd.step,
                 best_val_x0_mse=best, mean_predictor_val_mse=mean_mse, sample_spread=float(np.mean(spread)),
+                theta_norm=float(np.linalg.norm(ps.theta, axis=1).mean()), pairwise_median=float(np.median(pair)),
+                pairwise_range=[float(pair.min()), float(pair.max())], var_across_policies_global=var_global,
                 train_nn_distance=nn_train, nearest_train_rel_median=float(np.median(rel)),
                 same_body=float(np.mean(same)), falls=falls, rollouts=rollouts)  # fmt: skip
 
@@ -88,6 +93,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     out = [measure(model(g), args.rollouts) for g in args.normalizations.split(",")]
+    r = out[0]
+    print(f"set: |theta| {r['theta_norm']:.2f}, distances between policies median {r['pairwise_median']:.2f} "
+          f"(range {r['pairwise_range'][0]:.2f}-{r['pairwise_range'][1]:.2f}); variance across policies under the "
+          f"global map {r['var_across_policies_global']:.2g}")  # fmt: skip
     for r in out:
         f = ", ".join(f"{b} {100 * v:.1f} %" for b, v in r["falls"].items())
         print(f"{r['normalization']:>6}: {r['train_policies']} + {r['val_policies']} policies, step {r['step']}; "
