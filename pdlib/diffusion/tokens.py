@@ -159,7 +159,7 @@ class MinMaxNormalizer:
     training set), ``"token"`` (one pair per token, useful when layers differ in scale) or
     ``"param"`` (one pair per number: each weight's own range over the training policies). For a
     set fine-tuned from one CNP the policies differ by about 1 % of the global range (walk_morph:
-    a variance of 5.6e-4 in global units), so under the global map the forward process buries
+    a variance of 5.7e-4 in global units), so under the global map the forward process buries
     what tells them apart in the first few noise levels; per number, that difference spans
     [-1, 1] (``docs/diffusion-notes.md``).
 
