@@ -264,9 +264,104 @@ def plot_paths(results: list[dict], name: str = "fig13_14_interpolation"):
         ax.set_xlabel("s")
         ax.set_title(title, fontsize=10)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(3, max(1, len(labels))), fontsize=8, frameon=False)
     n = results[0]["key"]["settings"]["rollouts"] if results else 0
     fig.suptitle(f"Interpolating between two policies ({n} rollouts per point; medians over rollouts that did not fall)",
                  fontsize=11)  # fmt: skip
-    fig.tight_layout()
+    rows = (len(labels) + 2) // 3
+    fig.tight_layout(rect=(0, 0.07 * rows, 1, 1))
     return fig, save_figure(fig, name)
+
+
+####################################################################################################
+# Figs. 22-23: the walk and a fast walk fine-tuned from it (pdlib reproduce --only fig22_23)
+####################################################################################################
+
+FT_SET = "walk_fast_ft"
+FT_REPORT = "fig22_23_interpolation.json"
+FT_MAX_FALLS = 0.20
+"""the issue's figure: direct interpolation between a walk and its fine-tuned fast walk stays at
+or below 20 % falls at every s"""
+
+
+def set_policies(set_name: str) -> list[tuple[str, str]]:
+    """``[(job, file)]`` of a set's built policies, in the spec's order."""
+    from pdlib.policyset.builder import load_spec, read_manifest
+
+    spec = load_spec(set_name)
+    folder = spec.default_out()
+    man = read_manifest(folder, spec)
+    return [(j.name, str(folder / man["jobs"][j.name]["file"])) for j in spec.jobs
+            if j.name in man["jobs"] and (folder / man["jobs"][j.name]["file"]).is_file()]  # fmt: skip
+
+
+def ft_paths(profile: str | None = None, cache=None, progress: bool = True, seeds: int | None = None) -> list[dict]:
+    """Direct interpolation from ``base/walk`` (s = 0) to each built fast walk of
+    :data:`FT_SET` (s = 1, fine-tuned from base/walk), and for contrast to ``base/walk_scratch``,
+    a walk trained from scratch (no shared CNP). ``seeds``: how many of the set's policies
+    (default all built; quick: 1). FileNotFoundError naming the build command when none is built."""
+    from pdlib.rl import policy as P
+
+    profile = get_profile(profile)
+    cfg = PathConfig.for_profile(profile)
+    built = set_policies(FT_SET)
+    if not built:
+        raise FileNotFoundError(f"no policy of the set {FT_SET} is built yet: pdlib set build {FT_SET} --workers 2")
+    built = built[: seeds or (1 if profile == "quick" else len(built))]
+    walk = P.load(P.resolve("base/walk"))
+    ends = [(f"walk -> {job} (fine-tuned from it)", P.load(f), "walk_fast") for job, f in built]
+    ends.append(("walk -> walk_scratch (trained apart)", P.load(P.resolve("base/walk_scratch")), "walk"))
+    out = []
+    for label, b, motion_b in ends:
+        key = dict(a=policy_id(walk), b=policy_id(b))
+        out.append(measure_path(lambda s, b=b: weight_policy(walk, b, s), "walk", motion_b, cfg, label=label,
+                                cache=cache, key=key, progress=progress))  # fmt: skip
+    return out
+
+
+def ft_report(paths: list[dict]) -> dict:
+    """Per path :func:`path_summary`, and the check of :data:`FT_MAX_FALLS` on the fine-tuned ones."""
+    rows = [path_summary(r) for r in paths]
+    ft = [r for r in rows if "fine-tuned" in r["label"]]
+    worst = max((r["max_fall_rate"] for r in ft), default=float("nan"))
+    check = dict(target=f"direct interpolation walk -> fine-tuned fast walk: <= {100 * FT_MAX_FALLS:.0f} % falls at every s",
+                 worst_fall_rate=worst, paths=len(ft), ok=bool(ft) and worst <= FT_MAX_FALLS)  # fmt: skip
+    return dict(settings=paths[0]["key"]["settings"] if paths else None, paths=rows, check=check)
+
+
+def make_fig22_23(profile: str) -> list[Path]:
+    """Figs. 22-23: the curves of :func:`ft_paths` (cached in ``runs/interpolation``), the
+    report beside them in ``figures/``; prints the summary and the check."""
+    import matplotlib.pyplot as plt
+
+    from pdlib.config import atomic_path, figures_dir
+    from pdlib.figures.morphology import runs_dir
+
+    paths = ft_paths(profile, cache=runs_dir() / "interpolation")
+    fig, png = plot_paths(paths, "fig22_23_interpolation")
+    plt.close(fig)
+    rep = ft_report(paths)
+    out = figures_dir() / FT_REPORT
+    with atomic_path(out) as tmp:
+        tmp.write_text(json.dumps(rep, indent=1))
+    for r in rep["paths"]:
+        print(f"{r['label']}: worst falls {100 * r['max_fall_rate']:.1f} % at s = {r['worst_s']:g}; forward speed "
+              f"{r['speed_ends'][0]:.2f} -> {r['speed_ends'][1]:.2f} m/s (Spearman {r['speed_spearman']:.2f})")  # fmt: skip
+    c = rep["check"]
+    print(f"{c['target']}: worst {100 * c['worst_fall_rate']:.1f} % over {c['paths']} paths -> "
+          f"{'met' if c['ok'] else 'NOT met'}")  # fmt: skip
+    return [png, out]
+
+
+def measured_fig22_23() -> str:
+    """The gallery's line, read from the report."""
+    from pdlib.config import figures_dir
+
+    path = figures_dir() / FT_REPORT
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} is not there yet: pdlib reproduce --only fig22_23")
+    rep = json.loads(path.read_text())
+    parts = [f"{r['label']}: worst {100 * r['max_fall_rate']:.0f} % at s = {r['worst_s']:g}" for r in rep["paths"]]
+    s = rep["settings"]
+    return f"{s['rollouts']} rollouts of {s['seconds']:g} s per point; " + "; ".join(parts)

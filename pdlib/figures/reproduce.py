@@ -358,6 +358,10 @@ FIGURES: dict[str, Figure] = {
                     "walk about as well as RL-trained ones, where the default policy falls",
                     "walk instead of dance; 18 test bodies (midpoints A+X and A+3X); two more baselines (nearest "
                     "training body, linear regression); our FMD encoder's scale", measured=lambda: _morphology().measured_fig11()),
+    "fig22_23": Figure(lambda p: _interpolation().make_fig22_23(p), "Figs. 22-23", "when the fast walk is fine-tuned "
+                       "with the walk as its CNP, direct interpolation between the two works at every s",
+                       "fall rate, speed, cadence and DTW against s instead of pictures; a walk trained apart from "
+                       "scratch beside, where interpolation breaks", measured=lambda: _interpolation().measured_fig22_23()),
 }  # fmt: skip
 """Every figure any notebook or ``pdlib reproduce`` makes: notebooks call these entries too."""
 
@@ -378,6 +382,12 @@ def _morphology():
     from pdlib.figures import morphology
 
     return morphology
+
+
+def _interpolation():
+    from pdlib.figures import interpolation
+
+    return interpolation
 
 
 def make(name: str, profile: str | None = None) -> list[Path]:

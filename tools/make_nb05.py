@@ -1,0 +1,187 @@
+"""Writes notebooks/05_motion_combination.ipynb (kept as code so the notebook is reviewable).
+
+    python tools/make_nb05.py
+"""
+import nbformat as nbf
+
+cells = []
+md = lambda s: cells.append(nbf.v4.new_markdown_cell(s.strip()))  # noqa: E731
+code = lambda s, **meta: cells.append(nbf.v4.new_code_cell(s.strip(), metadata=meta))  # noqa: E731
+
+md(r"""
+# 05 · Between two motions: interpolating policies
+
+Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et al., TOG 2025),
+§5.3 (motion combination), Figs. 13-16 and 22-23.
+
+**What you will learn**
+
+* why two policies of the same motion can be far apart in weight space, and what a shared CNP
+  (the policy both were fine-tuned from) changes;
+* how a policy *between* two is made by plain weight interpolation, `(1 - s) theta_a + s theta_b`,
+  and on which clock it runs (a policy observes the phase of its clip; between the walk and the
+  fast walk, the walk played at the interpolated speed);
+* how to measure a path of policies, point by point: fall rate, forward speed, step frequency and
+  DTW against the nearer end's clip (`pdlib.evaluation.gait`, `pdlib.figures.interpolation`);
+* where direct interpolation works (Figs. 22-23: the fast walk fine-tuned from the walk) and where
+  it breaks (two walks trained apart).
+
+**Time on the 2-core CPU:** `quick` about 1 minute (3 points x 8 rollouts of 4 s per path, one
+fine-tuned fast walk); `full` about 5 minutes (11 points x 64 rollouts of 10 s, every built fast
+walk; cached in `runs/interpolation`, so a rerun takes seconds).
+
+> **The paper's claims (§5.3):** direct interpolation between independently trained policies of
+> neighbouring motions breaks in the middle (Fig. 13); the diffusion model conditioned on the
+> motion set's principal components generates usable policies between the clusters, along a
+> curved path in PCA space (Figs. 14-16); and when the fast walk is fine-tuned from the walk, the
+> two are so close that direct interpolation works (Figs. 22-23). **This notebook measures the
+> last one and the contrast of the first** with the policies built so far. The motion-combination
+> model itself waits for the `motions` set (40 policies, about 6 hours of the 2-core machine):
+> §5 prints how far its build is.
+""")
+code(r"""
+import os
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
+
+import json
+import time
+
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+from IPython.display import Image, display
+
+from pdlib.config import get_profile
+from pdlib.evaluation import gait
+from pdlib.figures import interpolation as IP
+from pdlib.figures import reproduce
+from pdlib.figures.widgets import interact_view
+from pdlib.policyset import builder
+from pdlib.rl import policy as P
+from pdlib.sim import render
+
+torch.manual_seed(0)
+np.random.seed(0)
+torch.set_num_threads(1)
+""")
+code(r"""
+PROFILE = os.environ.get("PDLIB_PROFILE", "full")
+""", tags=["parameters"])
+code(r"""
+PROFILE = get_profile(PROFILE)
+SECONDS = 4.0  # the slider's video
+print("profile:", PROFILE)
+""")
+md(r"""
+## 1 · Three walks and a fast walk
+
+`base/walk` was trained from the T-pose CNP. The `walk_fast_ft` set (spec
+`pdlib/data/sets/walk_fast_ft.toml`) holds the *fast walk* (the walk clip played 1.3x faster, a
+motion type of its own: `walk_fast`) fine-tuned from `base/walk` as its CNP with `lambda = 0.02`.
+`base/walk_scratch` is a walk trained from random weights: the same motion, no shared start.
+Below: how far apart they are in weight space, and the gait of each against its clip's.
+""")
+code(r"""
+walk, scratch = P.load(P.resolve("base/walk")), P.load(P.resolve("base/walk_scratch"))
+fast = [(job, P.load(f)) for job, f in IP.set_policies(IP.FT_SET)]
+if not fast:
+    raise FileNotFoundError(f"no policy of {IP.FT_SET} is built: pdlib set build {IP.FT_SET} --workers 2")
+print(f"{len(fast)} fine-tuned fast walks built: {', '.join(j for j, _ in fast)}")
+print(f"|theta| of base/walk: {np.linalg.norm(walk.theta):.2f}")
+for name, pol in [("walk_scratch", scratch)] + fast:
+    print(f"  distance base/walk -> {name:18s} {np.linalg.norm(pol.theta - walk.theta):6.2f}")
+for motion in ("walk", "walk_fast"):
+    g = gait.clip_gait(motion)
+    print(f"clip {motion:9s}: {g['forward_speed']:.2f} m/s, {g['step_frequency']:.2f} steps/s")
+""")
+md(r"""
+## 2 · Figs. 22-23: direct interpolation, measured
+
+For each pair, 11 policies at s = 0, 0.1, ..., 1 (quick: 0, 0.5, 1), each run for seeded rollouts
+(the same seeds at every point). The curves come from the registry, the same code as
+`pdlib reproduce --only fig22_23`; the numbers beside them are read from its report, never typed in.
+""")
+code(r"""
+t0 = time.time()
+png, report_path = reproduce.make("fig22_23", PROFILE)
+print(f"{time.time() - t0:.0f} s")
+display(Image(filename=str(png)))
+rep = json.loads(open(report_path).read())
+for r in rep["paths"]:
+    print(f"{r['label']}: worst falls {100 * r['max_fall_rate']:.1f} % at s = {r['worst_s']:g}; "
+          f"forward speed {r['speed_ends'][0]:.2f} -> {r['speed_ends'][1]:.2f} m/s, Spearman rho {r['speed_spearman']:.2f}")
+c = rep["check"]
+print(f"\n{c['target']}: worst {100 * c['worst_fall_rate']:.1f} % -> {'met' if c['ok'] else 'NOT met'}")
+""")
+md(r"""
+## 3 · A slider over s
+
+Pick a pair and move `s`: the interpolated policy is made, simulated for 4 s on its clock and shown
+beside its reference (at 15 frames per second: rendering on the CPU is most of the wait).
+""")
+code(r"""
+from ipywidgets import Dropdown, FloatSlider
+
+PAIRS = {f"walk -> {job}": pol for job, pol in fast}
+PAIRS["walk -> walk_scratch (trained apart)"] = scratch
+
+def view(pair, s):
+    t0 = time.perf_counter()
+    pol = IP.weight_policy(walk, PAIRS[pair], s)
+    frames = render.policy_video(pol, seconds=SECONDS, seed=0)[::2]
+    render.show_video(frames, fps=15)
+    r = IP.measure_point(pol, IP.PathConfig(rollouts=8, seconds=SECONDS))
+    speed = "-" if r["forward_speed"] is None else f"{r['forward_speed']:.2f} m/s"
+    print(f"s = {s:.2f}, clock {pol.motion}: falls {100 * r['fall_rate']:.0f} % of 8 rollouts, speed {speed}; "
+          f"{time.perf_counter() - t0:.1f} s")
+
+interact_view(view, pair=Dropdown(options=list(PAIRS)), s=FloatSlider(min=0, max=1, step=0.1, value=0.5, continuous_update=False))
+""")
+md(r"""
+## 4 · Why the fine-tuned pair interpolates and the other does not
+
+The CNP term keeps a fine-tuned policy near the policy it started from: the hidden units keep their
+roles, so the straight line between the two stays among working policies. Two policies trained
+apart may compute the same motion with their units in another order (notebook 01 shows a walk whose
+hidden units are permuted: the same actions, far away in weight space); the middle of the line
+between them belongs to neither. The distances of §1 and the curves of §2 are the measured
+version of this argument.
+""")
+md(r"""
+## 5 · What waits: the motion-combination model (Figs. 13-16)
+
+The paper's model is a DiT conditioned on the first 12 principal components of a motion set; a
+policy between two clusters is sampled at an interpolated condition, and its path through PCA
+space bends (Fig. 16), where direct interpolation between independently trained walk and fast walk
+breaks (Fig. 13). Both need the `motions` set (walk, walk_slow, walk_fast, run, punch, kick, spin,
+jump x 5 seeds, from the T-pose CNP): its state now:
+""")
+code(r"""
+spec = builder.load_spec("motions")
+man = builder.read_manifest(spec.default_out(), spec)
+done = [j for j in spec.jobs if j.name in man["jobs"]]
+print(f"motions: {len(done)} of {len(spec.jobs)} policies built (pdlib set build motions --workers 2)")
+""")
+md(r"""
+## What we found
+
+* Read §2's printout: the fine-tuned pair and the pair trained apart, at every s.
+* A fast walk fine-tuned from the walk stays within a few units of it (§1), a walk trained from
+  scratch is several times farther.
+* The motion-combination model (condition interpolation, Figs. 13-16) is not built yet.
+
+## Exercises
+
+1. The clock: run `IP.weight_policy(walk, fast[0][1], 0.5)` with `motion="walk"` and with
+   `motion="walk_fast"` (`render.policy_video(pol, motion=...)`). Which one does the policy follow?
+2. Interpolate between two seeds of the same fine-tuned fast walk (`fast[0]` and `fast[1]`): is
+   the middle as good as the ends?
+3. `gait.step_frequency` reads the feet's signed distance along the heading. Plot
+   `gait.feet_signal` for a rollout at s = 0 and s = 1: how do the two cadences look?
+""")
+
+nb = nbf.v4.new_notebook(cells=cells, metadata={"kernelspec": {"name": "python3", "display_name": "Python 3"}})
+for i, c in enumerate(nb.cells):  # stable cell ids: regenerating an unchanged notebook changes nothing
+    c.id = f"cell-{i:02d}"
+nbf.write(nb, "notebooks/05_motion_combination.ipynb")
+print("wrote notebooks/05_motion_combination.ipynb")
