@@ -31,12 +31,11 @@ Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et 
 **Time on the 2-core CPU:** `quick` about 2 minutes (measured under nbmake while the machine was
 busy building the set: 1 min 58 s from a clean `runs/`, 51 s with the model and the comparison
 cached; tiny DiT, 150 steps on one policy per training body; Fig. 11 on 2 bodies x 16 rollouts
-of 4 s). `full`: the `small` DiT on every
-training policy until the validation loss plateaus (measured with the machine busy with a set
-build: 22.5 s per 100 steps on one thread, so up to 30 minutes for the 8000-step budget), then
-Fig. 11 on the 18 test bodies x 5 methods x 200 rollouts of 10 s (32 rollouts of 10 s took 11-14 s
-per body and method here, so about 1.5 minutes each and 2-2.5 hours in all; the result is cached
-in `runs/fig11`).
+of 4 s). `full`: the `small` DiT on the 36 training policies until the validation loss
+plateaus (measured in session 10 on one thread of the busy machine: 1500 steps, about 8 minutes),
+then Fig. 11 on the 18 test bodies x 5 methods x 200 rollouts of 10 s (about 40 s per body and
+method on a quiet core, 2 minutes on the busy machine; each one is cached in `runs/fig11` as it
+finishes, so an interrupted run resumes).
 
 > **The paper's claim (§5.1, Fig. 11):** on test bodies, generated policies are "comparable" to
 > RL-trained ones in DTW, FMD and fall rate, where the default policy falls. **Our target
@@ -289,26 +288,20 @@ md(r"""
   conditioned on the 10 body scalars, 10 % held out. Any body (a preset blend, parameter values,
   the sliders) becomes a runnable policy file in well under a second of sampling.
 * Fig. 11 compares five methods with the same seeds and the same scoring, and the target check is
-  computed from them. **What has been measured so far (at the time of writing, 18 of the set's 58
-  policies built, none of the 18 RL test policies):** only the quick profile has run, with a tiny
-  DiT trained for 150 steps on 4 policies (A-D; E's is held out). Its generated policies fall in
-  every rollout on A+D and A+J (16 of 16 each, most within the first second, the simulation often
-  blowing up), while base/walk run unchanged falls in 12 % (A+D) and 0 % (A+J) of 4-s rollouts
-  and the nearest-body and linear baselines in 6-12 %. That is a smoke run, not the paper's claim
-  tested: the full model has not been trained and the RL test policies are not built, so the
-  target check says NOT CHECKED. (The issue quotes naive fall rates of 78 % on A+D and 81 % on
-  A+J; with today's `base/walk`, 32 rollouts of 10 s gave 31 % and 16 %, and 4-s rollouts far
-  less.) The numbers printed above are this run's.
-* Why the quick model's policies fall: it has collapsed to the mean of its 4 training policies
-  (1.5 % from it for every body, DDIM seeds 1-11), except for some starting noises, DDIM seed 0
-  among them (the seed Fig. 11 uses), where its output saturates (240 % from the mean, for every
-  body; a second model trained with seed 1 does the same for seeds 0 and 4). The near-mean
-  samples fall in 31 % of 16 rollouts of 4 s on A+D, about as the mean `theta` itself (25 %).
-  The printout in §3 shows this run's numbers.
-* The memorisation check on that tiny model's samples: nearest-training distance 0.60 of the
-  typical distance among training policies, and closer than the closest training pair for most
-  samples, at the test bodies as at the training bodies: with 4 policies and 150 steps the samples
-  sit near the middle of the training set rather than on any one policy.
+  computed from them; the RL test policies are being built (`pdlib set build walk_morph`), and
+  the check says NOT CHECKED for the bodies without one. §5's printout is this run's numbers.
+* **The full model is a regression (session 10, `python tools/dm_normalization.py`,
+  docs/diffusion-notes.md).** Trained on the complete train split under the paper's
+  normalisation, its validation error equals that of the training mean, and its sample does not
+  depend on the DDIM seed: it returns the body's conditional mean of the CNP-fine-tuned policies.
+  That mean walks: 64 rollouts of 10 s fell in 0 % on A, 4.7 % on D (whose own RL policies fall in
+  13-20 %), 4.7 % on A+D, 6.2 % on A+J and 7.8 % on A+3D. Each number's own normalisation
+  (`normalization="param"`) gives samples that vary with the seed but fall in 62-100 %.
+* The quick model (tiny DiT, 150 steps, 4 policies) is a smoke run: it collapses to the mean of
+  its training policies and, for some starting noises (seed 0 among them), saturates; its
+  policies fall. The printout in §3 shows this run's numbers.
+* The memorisation check: the full model's samples lie 0.65 of the training policies' spacing from
+  the nearest training policy (between them, not copies); the quick model's, 0.60.
 * The terrain sliders run the body's policy on rough ground; a model that knows terrains needs the
   `walk_terrain` set (paper §5.2, Fig. 12), not built yet.
 * Memorisation and ONNX export work on generated policies like on trained ones.
