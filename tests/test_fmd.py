@@ -142,3 +142,13 @@ def test_shipped_fmd_separates_motions(shipped):
     # a character floating higher and higher above the ground drifts further and further away
     lifts = [F.fmd(walk + [0, 0, h], walk, shipped) for h in (0.0, 0.1, 0.2, 0.4)]
     assert lifts[0] < 1e-6 and np.all(np.diff(lifts) > 0)
+
+
+def test_fmd_per_rollout_gives_nan_below_two_windows(shipped):
+    walk = Mx.reference_point_cloud("walk", "A", np.arange(120) / 30.0)
+    K = shipped.cfg.window
+    # exactly one window (a rollout that fell just after K frames) has no covariance: NaN, not an error
+    for stride in (1, 3):
+        got = F.fmd_per_rollout([walk[: K - 1], walk[:K], walk[: K + stride - 1], walk[: K + stride], walk], walk,
+                                shipped, stride=stride)  # fmt: skip
+        assert np.isnan(got[:3]).all() and np.isfinite(got[3:]).all()

@@ -355,14 +355,15 @@ def fmd(sim, ref, encoder: MotionEncoder | None = None, stride: int = 1, ref_str
 def fmd_per_rollout(sims, refs, encoder: MotionEncoder | None = None, stride: int = 1) -> np.ndarray:
     """(R,) :func:`fmd` of each rollout's own windows against its reference (the box plots of
     paper Fig. 11 show one value per replay). ``refs``: one cloud shared by every rollout, or a
-    list with one per rollout. A rollout shorter than the window gets NaN."""
+    list with one per rollout. A rollout with fewer than 2 windows (shorter than the window plus
+    ``stride`` frames: no covariance) gets NaN."""
     encoder = encoder or load_encoder()
     sims = list(sims)
     ref_list = refs if isinstance(refs, (list, tuple)) or np.ndim(refs) == 4 else [refs] * len(sims)
     cache: dict[int, tuple] = {}  # one statistics per distinct reference array
     out = []
     for pc, r in zip(sims, ref_list):
-        if len(pc) < encoder.cfg.window:
+        if len(pc) < encoder.cfg.window + stride:
             out.append(np.nan)
             continue
         if id(r) not in cache:
