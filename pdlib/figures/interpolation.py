@@ -321,8 +321,10 @@ def ft_paths(profile: str | None = None, cache=None, progress: bool = True, seed
 
 
 def ft_report(paths: list[dict]) -> dict:
-    """Per path :func:`path_summary`, and the check of :data:`FT_MAX_FALLS` on the fine-tuned ones."""
-    rows = [path_summary(r) for r in paths]
+    """Per path :func:`path_summary` and its points' medians, and the check of :data:`FT_MAX_FALLS`
+    on the fine-tuned ones."""
+    rows = [dict(path_summary(r), points=[{k: p[k] for k in ("s", "motion", "fall_rate", "forward_speed", "step_frequency",
+                                                            "dtw")} for p in r["points"]]) for r in paths]  # fmt: skip
     ft = [r for r in rows if "fine-tuned" in r["label"]]
     worst = max((r["max_fall_rate"] for r in ft), default=float("nan"))
     check = dict(target=f"direct interpolation walk -> fine-tuned fast walk: <= {100 * FT_MAX_FALLS:.0f} % falls at every s",
