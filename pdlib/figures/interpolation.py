@@ -362,7 +362,7 @@ def measured_fig22_23() -> str:
 
     path = figures_dir() / FT_REPORT
     if not path.is_file():
-        raise FileNotFoundError(f"{path} is not there yet: pdlib reproduce --only fig22_23")
+        raise FileNotFoundError(f"{path.name} is not there yet: pdlib reproduce --only fig22_23")
     rep = json.loads(path.read_text())
     parts = [f"{r['label']}: worst {100 * r['max_fall_rate']:.0f} % at s = {r['worst_s']:g}" for r in rep["paths"]]
     s = rep["settings"]

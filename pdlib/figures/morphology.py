@@ -687,7 +687,7 @@ def measured_fig11() -> str:
 
     path = figures_dir() / REPORT
     if not path.is_file():
-        raise FileNotFoundError(f"{path} is not there yet: pdlib reproduce --only fig11")
+        raise FileNotFoundError(f"{path.name} is not there yet: pdlib reproduce --only fig11")
     rep = json.loads(path.read_text())
     rows = {r["method"]: r for r in rep["table"] if r["body"] == "all"}
     s = rep["key"]["settings"]
