@@ -45,7 +45,7 @@ def test_weight_policy_refuses_other_bodies_and_layouts(ends):
         IP.weight_policy(a, P.load(P.resolve("base/walk_big")), 0.5)
 
 
-def test_measure_path_is_seeded_and_cached(ends, tmp_path):
+def test_measure_path_is_seeded_and_cached(ends, tmp_path, monkeypatch):
     a, b = ends
     cfg = IP.PathConfig(points=2, rollouts=2, seconds=1.5)
     key = dict(a=IP.policy_id(a), b=IP.policy_id(b))
@@ -58,6 +58,15 @@ def test_measure_path_is_seeded_and_cached(ends, tmp_path):
     r2 = IP.measure_path(lambda s: IP.weight_policy(a, b, s), "walk", "walk", cfg, label="t", cache=tmp_path, key=key,
                          progress=False)  # fmt: skip
     assert r2["wall_s"] == r1["wall_s"] and r2["points"] == r1["points"]  # read back, not rerun
+    # an interrupted path resumes from its measured points
+    next(tmp_path.glob("path_t_*.json")).unlink()
+    (point,) = [p for p in tmp_path.glob("path_t_*.points/01.json")]
+    point.unlink()
+    calls, real = [], IP.measure_point
+    monkeypatch.setattr(IP, "measure_point", lambda *a, **k: calls.append(1) or real(*a, **k))
+    r3 = IP.measure_path(lambda s: IP.weight_policy(a, b, s), "walk", "walk", cfg, label="t", cache=tmp_path, key=key,
+                         progress=False)  # fmt: skip
+    assert len(calls) == 1 and [p["per_rollout"] for p in r3["points"]] == [p["per_rollout"] for p in r1["points"]]
     fresh = IP.measure_path(lambda s: IP.weight_policy(a, b, s), "walk", "walk", cfg, label="t", progress=False)
     assert [p["per_rollout"] for p in fresh["points"]] == [p["per_rollout"] for p in r1["points"]]  # same seeds
     summ = IP.path_summary(r1)

@@ -196,7 +196,8 @@ def measure_path(make_policy, motion_a: str, motion_b: str, cfg: PathConfig | No
 
     ``cache``: a folder where the result is kept as ``path_<label>_<hash>.json`` under ``key``
     (everything the policies depend on, e.g. the ends' :func:`policy_id`, plus the config) and
-    read back when it is unchanged. Returns ``{"label", "key", "s", "points": [...],
+    read back when it is unchanged; each point is also kept as it is measured (in
+    ``path_<label>_<hash>.points/``), so an interrupted path resumes. Returns ``{"label", "key", "s", "points": [...],
     "thetas" (not stored: the policies' weights, for the PCA paths), "wall_s"}``."""
     from tqdm.auto import tqdm
 
@@ -217,10 +218,19 @@ def measure_path(make_policy, motion_a: str, motion_b: str, cfg: PathConfig | No
             return got
     t0 = time.perf_counter()
     points = []
-    for s, pol in zip(tqdm(s_grid, desc=label or "path", unit="point", disable=not progress), pols):
+    part = path.with_suffix(".points") if path is not None else None  # each point as it is measured: a rerun resumes
+    for i, (s, pol) in enumerate(zip(tqdm(s_grid, desc=label or "path", unit="point", disable=not progress), pols)):
+        done = part / f"{i:02d}.json" if part is not None else None
+        if done is not None and done.is_file():
+            points.append(json.loads(done.read_text()))
+            continue
         r = measure_point(pol, cfg, dtw_motion=motion_a if s < 0.5 else motion_b)
         r["s"] = float(s)
         points.append(r)
+        if done is not None:
+            part.mkdir(parents=True, exist_ok=True)
+            with atomic_path(done) as tmp:
+                tmp.write_text(json.dumps(r))
     out = dict(label=label, key=full_key, key_sha256=digest, s=s_grid.tolist(), points=points,
                wall_s=round(time.perf_counter() - t0, 1))  # fmt: skip
     if path is not None:
