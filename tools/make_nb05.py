@@ -27,8 +27,9 @@ Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et 
   it breaks (two walks trained apart).
 
 **Time on the 2-core CPU:** `quick` about 1 minute (3 points x 8 rollouts of 4 s per path, one
-fine-tuned fast walk); `full` about 5 minutes (11 points x 64 rollouts of 10 s, every built fast
-walk; cached in `runs/interpolation`, so a rerun takes seconds).
+fine-tuned fast walk); `full` about 8 minutes (5 paths x 11 points x 64 rollouts of 10 s; a point
+took 7.7-8.4 s on the busy build machine; each point is cached in `runs/interpolation`, so a rerun
+takes seconds).
 
 > **The paper's claims (§5.3):** direct interpolation between independently trained policies of
 > neighbouring motions breaks in the middle (Fig. 13); the diffusion model conditioned on the
