@@ -92,12 +92,13 @@ def set_test_bodies(set_name=SET) -> list[HeldOutBody]:
 
 
 def one_per_body(ps):
-    """The lowest-seed policy of each training body (the quick profile's "few policies")."""
+    """The lowest-seed policy of each training (body, terrain) (the quick profile's "few policies")."""
     seen, idx = set(), []
     for i, m in enumerate(ps.meta):
-        body = m.get("condition", {}).get("body", ps.labels[i])
-        if body not in seen:
-            seen.add(body)
+        c = m.get("condition", {})
+        key = (c.get("body", ps.labels[i]), json.dumps(c.get("terrain"), sort_keys=True))
+        if key not in seen:
+            seen.add(key)
             idx.append(i)
     return ps.subset(idx)
 
@@ -107,9 +108,11 @@ def _fingerprint(ps) -> list:
 
 
 def morphology_model(profile: str | None = None, set_name=SET, out_dir=None, retrain: bool = False,
-                     progress: bool = True, log=print, **overrides):  # fmt: skip
+                     progress: bool = True, log=print, cond: str = "morph", **overrides):  # fmt: skip
     """The DiT conditioned on the 10 body scalars, trained on the set's train split (10 % held out
     for validation, paper Table 1), as a :class:`~pdlib.diffusion.dm.PolicyDiffusion`.
+    ``set_name`` may list several sets and ``cond`` be ``"morph_terrain"`` (10 + 2 scalars: the
+    terrain model of :mod:`pdlib.figures.terrain`).
 
     ``quick``: the tiny DiT, 150 steps, one policy per training body; ``full``: the small DiT on
     every training policy until the validation loss plateaus (``dm.TrainConfig.for_profile``;
@@ -120,7 +123,7 @@ def morphology_model(profile: str | None = None, set_name=SET, out_dir=None, ret
     from pdlib.policyset import dataset as policyset
 
     profile = get_profile(profile)
-    ps = policyset.load(set_name, split="train", cond="morph")
+    ps = policyset.load(set_name, split="train", cond=cond)
     if profile == "quick":
         ps = one_per_body(ps)
     cfg = dm.TrainConfig.for_profile(profile, cond="scalar", **overrides)
@@ -130,11 +133,11 @@ def morphology_model(profile: str | None = None, set_name=SET, out_dir=None, ret
         have = _fingerprint(pd.train_set) + (_fingerprint(pd.val_set) if pd.val_set is not None else [])
         if pd.cfg.state() == cfg.state() and sorted(have) == _fingerprint(ps):
             if log:
-                log(f"morphology model: loaded {ckpt} (step {pd.step}, {len(pd.train_set)} + "
+                log(f"diffusion model: loaded {ckpt} (step {pd.step}, {len(pd.train_set)} + "
                     f"{len(pd.val_set) if pd.val_set else 0} policies)")  # fmt: skip
             return pd
         if log:
-            log(f"morphology model: {ckpt} was made from other policies or settings: training again")
+            log(f"diffusion model: {ckpt} was made from other policies or settings: training again")
     pd = dm.train(ps, cfg, out_dir=out_dir, progress=progress, log=log)
     return generate.load_model(ckpt) if ckpt is not None else pd
 
