@@ -198,3 +198,26 @@ def test_compare_config_profiles_and_slider_body():
     b = MO.slider_body(height=1.8, thigh=0.36, shin=0.36)  # fractions summing to 1.21: divided by their sum
     assert sum(getattr(b, k) for k in C.FRACTIONS) == pytest.approx(1.0, abs=1e-3) and b.height == 1.8
     assert b.thigh == pytest.approx(b.shin) and b.thigh > C.get_morphology("A").thigh
+
+
+def test_failure_cases_hull_distance_table_and_figure(tiny, figdir):
+    root, spec, model = tiny
+    # closed forms: a training body is 0 from itself; a body given by values is as far as its
+    # min-max-scaled difference from the nearest training body
+    assert MO.hull_distance(model, "A")["distance"] == pytest.approx(0.0, abs=1e-5)
+    h = MO.hull_distance(model, "height=2.0")
+    assert h["nearest"] in {"A", "B", "C", "D"} and h["distance"] > 0 and h["spacing"] > 0
+    d_to_a = abs(2.0 - C.get_morphology("A").height) / (2.0 - 1.4)
+    assert h["distance"] <= d_to_a + 1e-6
+    cfg = MO.CompareConfig(rollouts=2, seconds=1.0, fmd_stride=4, ddim_steps=4)
+    bodies = {"long shins": MO.FAILURE_BODIES["short thighs, long shins"]}
+    res = MO.failure_cases(model, bodies, cfg, cache=root / "fig17", progress=False, set_name=spec)
+    json.dumps(res, allow_nan=False)
+    b = res["bodies"]["long shins"]
+    assert b["body"] == "thigh=0.19,shin=0.34" and set(MO.FAILURE_METHODS) <= set(b)
+    assert b["default"]["policy"]["run_on"] == "thigh=0.19,shin=0.34"
+    (row,) = MO.failure_table(res)
+    assert row["generated"]["fall_rate_pct"] == pytest.approx(100 * np.mean(b["generated"]["fall"]))
+    assert MO.failure_cases(model, bodies, cfg, cache=root / "fig17", progress=False, set_name=spec) == res  # cached
+    fig, path = MO.fig17(res)
+    assert path == figdir / "fig17_failure_cases.png" and path.stat().st_size > 10_000

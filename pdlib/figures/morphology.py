@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import textwrap
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -634,6 +635,136 @@ def try_body(model, morph, terrain=None, seconds: float = 4.0, seed: int = 0, dd
 
 
 ####################################################################################################
+# Where it fails (paper Fig. 17): bodies outside the presets' hull
+####################################################################################################
+
+FAILURE_BODIES = {
+    "short thighs, long shins": "thigh=0.19,shin=0.34",
+    "tall and broad": "height=2.0,torso=0.36,shoulder_width=0.58,hip_width=0.30",
+    "small, big head": "height=1.40,head=0.29",
+    "legs longer than D's": "height=2.0,thigh=0.32,shin=0.32",
+    "high heels, long arms": "heel=0.10,upper_arm=0.45,lower_arm=0.45",
+}
+"""Fig. 17's bodies (kit body syntax: the other parameters from A, height fractions rescaled):
+each outside the ten presets' hull or badly balanced, where the set gives the model nothing near"""
+FAILURE_METHODS = ("generated", "default", "nearest", "linear")
+
+
+def hull_distance(model, morph) -> dict:
+    """How far ``morph`` is from the model's training bodies, in the condition's min-max units
+    (each parameter scaled to [0, 1] over its range): ``{"nearest", "distance"}``, and
+    ``"spacing"``, the median distance from each training body to its nearest other one (the set's
+    own grain: a test midpoint is about half of it away)."""
+    from pdlib.body.character import Morphology, get_morphology
+
+    pd = _as_model(model)
+    ps = pd.train_set
+    rng = np.array(list(Morphology.ranges().values()), float)
+    scale = lambda x: (np.asarray(x, float)[..., :10] - rng[:, 0]) / (rng[:, 1] - rng[:, 0])  # noqa: E731
+    train = scale(ps.cond)
+    bodies = {tuple(np.round(r, 6)) for r in train}
+    pts = np.array(sorted(bodies))
+    q = scale(get_morphology(morph).to_array())
+    d = np.linalg.norm(pts - q, axis=1)
+    dd = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    np.fill_diagonal(dd, np.inf)
+    i = int(np.argmin(d))
+    labels = {tuple(np.round(r, 6)): (m or {}).get("condition", {}).get("body", l)
+              for r, l, m in zip(train, ps.labels, ps.meta or [None] * len(ps))}  # fmt: skip
+    return dict(nearest=labels[tuple(pts[i])], distance=float(d[i]), spacing=float(np.median(dd.min(1))))
+
+
+def failure_cases(model, bodies: dict | None = None, cfg: CompareConfig | None = None, cache=None, progress: bool = True,
+                  set_name=SET) -> dict:  # fmt: skip
+    """Each of ``bodies`` (``{label: body}``, default :data:`FAILURE_BODIES`) with each of
+    :data:`FAILURE_METHODS`, measured as Fig. 11 measures a test body (:func:`measure`), cached per
+    (body, method) under ``cache``. Returns ``{"settings", "bodies": {label: {"body",
+    "hull": hull_distance, method: measure(...)}}}`` in plain JSON types."""
+    from tqdm.auto import tqdm
+
+    from pdlib.evaluation import fmd as F
+
+    bodies = dict(FAILURE_BODIES if bodies is None else bodies)
+    cfg = cfg or CompareConfig.for_profile()
+    model = _as_model(model)
+    spec, _, _ = _spec_and_folder(set_name)
+    key = cache_key(model, set_name, cfg)
+    encoder, fmd_refs = F.load_encoder(), {}
+    out = dict(settings=asdict(cfg), model_sha256=key["model_sha256"], bodies={})
+    bar = tqdm([(lab, m) for lab in bodies for m in FAILURE_METHODS], desc="fig17", unit="policy", disable=not progress)
+    for label, method in bar:
+        body = bodies[label]
+        bar.set_postfix_str(f"{label}: {method}")
+        slot = out["bodies"].setdefault(label, dict(body=body, hull=hull_distance(model, body)))
+        entry = None if cache is None else _entry_path(Path(cache) / "fig17_x.json", key, body, method)
+        if entry is not None and entry.is_file():
+            slot[method] = json.loads(entry.read_text())
+            continue
+        tb = HeldOutBody(body, f"none-{body}", None, None)
+        pol, over = method_policy(method, tb, model, cfg, key["cnp"])
+        r = measure(pol, cfg, encoder, fmd_refs, **over)
+        r["policy"] = _describe(pol, method, over)
+        slot[method] = r = json.loads(json.dumps(r))
+        if entry is not None:
+            entry.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_path(entry) as tmp:
+                tmp.write_text(json.dumps(r))
+    bar.close()
+    return json.loads(json.dumps(out))
+
+
+def failure_table(result: dict) -> list[dict]:
+    """One row per body: its distance from the training bodies (``distance`` to ``closest_body``,
+    and the set's ``spacing``) and each method's fall rate (%), DTW median (m) and FMD median."""
+    rows = []
+    for label, b in result["bodies"].items():
+        row = dict(label=label, body=b["body"], closest_body=b["hull"]["nearest"], distance=b["hull"]["distance"],
+                   spacing=b["hull"]["spacing"])  # fmt: skip
+        for m in FAILURE_METHODS:
+            if m in b:
+                row[m] = dict(fall_rate_pct=100 * float(np.mean(b[m]["fall"])), dtw_median=_nanmedian(b[m]["dtw"]),
+                              fmd_median=_nanmedian(b[m]["fmd"]))  # fmt: skip
+        rows.append(row)
+    return rows
+
+
+def fig17(result: dict, name: str = "fig17_failure_cases"):
+    """Paper Fig. 17: each hard body in its zero pose, and the fall rate and DTW of every method on
+    it; the distance from the training bodies under each picture. ``figures/<name>.png``."""
+    import matplotlib.pyplot as plt
+
+    from pdlib.figures import plots
+    from pdlib.figures.reproduce import morphology_panels
+
+    rows = failure_table(result)
+    pics = morphology_panels({r["label"]: r["body"] for r in rows}, height=300, width=160)
+    fig, axes = plt.subplots(2, len(rows), figsize=(2.3 * len(rows), 6.0), squeeze=False,
+                             gridspec_kw=dict(height_ratios=[1.3, 1]))  # fmt: skip
+    colours = dict(generated="tab:blue", default="tab:red", nearest="tab:green", linear="tab:purple")
+    for k, r in enumerate(rows):
+        ax = axes[0, k]
+        ax.imshow(pics[r["label"]])
+        ax.set_xticks([]), ax.set_yticks([])
+        ax.set_title(r["label"] + "\n" + "\n".join(textwrap.wrap(r["body"].replace(",", ", "), 24)), fontsize=7)
+        ax.set_xlabel(f"{r['distance']:.2f} from {r['closest_body']}\n(training spacing {r['spacing']:.2f})", fontsize=7)
+        ax = axes[1, k]
+        ms = [m for m in FAILURE_METHODS if m in r]
+        vals = [r[m]["fall_rate_pct"] for m in ms]
+        ax.bar(range(len(ms)), vals, color=[colours[m] for m in ms])
+        for i, v in enumerate(vals):
+            ax.text(i, v + 2, f"{v:.0f}", ha="center", fontsize=7)
+        ax.set_xticks(range(len(ms)), ms, rotation=45, fontsize=7)
+        ax.set_ylim(0, 110)
+        if k == 0:
+            ax.set_ylabel("fall rate (%)")
+    s = result["settings"]
+    fig.suptitle(f"Where it fails: bodies outside the presets' hull ({s['rollouts']} rollouts of {s['seconds']:g} s; "
+                 "cf. paper Fig. 17)", fontsize=9)  # fmt: skip
+    fig.tight_layout()
+    return fig, plots.save_figure(fig, name)
+
+
+####################################################################################################
 # The registry's entries (pdlib reproduce --only fig10 / fig11)
 ####################################################################################################
 
@@ -676,6 +807,44 @@ def make_fig11(profile: str) -> list[Path]:
     for c in rep["checks"].values():
         print(format_check(c))
     return [png, path]
+
+
+FAILURE_REPORT = "fig17_failure_cases.json"
+
+
+def make_fig17(profile: str) -> list[Path]:
+    """Fig. 17 with the morphology model of the profile (``quick``: two of the bodies, Fig. 11's
+    quick rollouts), cached in ``runs/fig17``; the figure and a JSON table."""
+    import matplotlib.pyplot as plt
+
+    from pdlib.config import figures_dir
+
+    model = morphology_model(profile, out_dir=model_dir(profile))
+    bodies = dict(list(FAILURE_BODIES.items())[:2]) if profile == "quick" else FAILURE_BODIES
+    cfg = CompareConfig.for_profile(profile, rollouts=8 if profile == "quick" else 100)
+    res = failure_cases(model, bodies, cfg, cache=runs_dir() / "fig17")
+    fig, png = fig17(res)
+    plt.close(fig)
+    table = failure_table(res)
+    path = figures_dir() / FAILURE_REPORT
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(dict(settings=res["settings"], model_sha256=res["model_sha256"], table=table), indent=1))
+    for r in table:
+        print(f"{r['label']:26s} {r['distance']:.2f} from {r['closest_body']}: " +
+              ", ".join(f"{m} {r[m]['fall_rate_pct']:.0f} %" for m in FAILURE_METHODS if m in r))  # fmt: skip
+    return [png, path]
+
+
+def measured_fig17() -> str:
+    """The gallery's line: each body's generated and default fall rates."""
+    from pdlib.config import figures_dir
+
+    path = figures_dir() / FAILURE_REPORT
+    if not path.is_file():
+        raise FileNotFoundError(f"{path.name} is not there yet: pdlib reproduce --only fig17")
+    rep = json.loads(path.read_text())
+    return "; ".join(f"{r['label']}: generated {r['generated']['fall_rate_pct']:.0f} %, default "
+                     f"{r['default']['fall_rate_pct']:.0f} %" for r in rep["table"])  # fmt: skip
 
 
 def make_fig10(profile: str) -> list[Path]:

@@ -358,6 +358,10 @@ FIGURES: dict[str, Figure] = {
                     "walk about as well as RL-trained ones, where the default policy falls",
                     "walk instead of dance; 18 test bodies (midpoints A+X and A+3X); two more baselines (nearest "
                     "training body, linear regression); our FMD encoder's scale", measured=lambda: _morphology().measured_fig11()),
+    "fig17": Figure(lambda p: _morphology().make_fig17(p), "Fig. 17", "where it fails: bodies far from every training "
+                    "body", "walk instead of dance; five bodies outside the presets' hull, each with the naive, nearest-"
+                    "body and linear baselines and its distance from the training bodies",
+                    measured=lambda: _morphology().measured_fig17()),
     "fig22_23": Figure(lambda p: _interpolation().make_fig22_23(p), "Figs. 22-23", "when the fast walk is fine-tuned "
                        "with the walk as its CNP, direct interpolation between the two works at every s",
                        "fall rate, speed, cadence and DTW against s instead of pictures; a walk trained apart from "
