@@ -28,16 +28,39 @@ def repo_root() -> Path | None:
     return root if (root / "pyproject.toml").is_file() else None
 
 
+QUICK_FIGURES = "runs/figures_quick"
+"""where the quick profile's figures go (under the checkout, git-ignored), so that a smoke run
+never overwrites the full profile's committed ones in ``figures/``"""
+
+
 def figures_dir() -> Path:
-    """Where figures are written: ``$PDLIB_FIGURES``, else ``<repo>/figures``, else ``./figures``."""
+    """Where figures are written: ``$PDLIB_FIGURES``; else, in the quick profile,
+    ``<repo>/runs/figures_quick``; else ``<repo>/figures`` (outside a checkout: the same under
+    the current folder)."""
     env = os.environ.get("PDLIB_FIGURES")
     if env:
         d = Path(env)
     else:
-        root = repo_root()
-        d = root / "figures" if root is not None else Path.cwd() / "figures"
+        base = repo_root() or Path.cwd()
+        d = base / QUICK_FIGURES if get_profile() == "quick" else base / "figures"
     d.mkdir(parents=True, exist_ok=True)
     return d
+
+
+@contextlib.contextmanager
+def profile_scope(profile: str):
+    """Within the block, ``$PDLIB_PROFILE`` is ``profile`` (what :func:`get_profile` and
+    :func:`figures_dir` read); restored after."""
+    profile = get_profile(profile)
+    old = os.environ.get("PDLIB_PROFILE")
+    os.environ["PDLIB_PROFILE"] = profile
+    try:
+        yield profile
+    finally:
+        if old is None:
+            os.environ.pop("PDLIB_PROFILE", None)
+        else:
+            os.environ["PDLIB_PROFILE"] = old
 
 
 def code_version() -> str:

@@ -21,3 +21,26 @@ def test_profile_errors():
     assert get_profile("quick") == "quick"
     with pytest.raises(ValueError, match="PDLIB_PROFILE"):
         get_profile("huge")
+
+
+def test_quick_figures_never_go_to_the_committed_folder(monkeypatch, tmp_path):
+    from pdlib import config
+
+    monkeypatch.delenv("PDLIB_FIGURES", raising=False)
+    monkeypatch.setenv("PDLIB_PROFILE", "full")
+    root = config.repo_root() or Path.cwd()
+    assert config.figures_dir() == root / "figures"
+    with config.profile_scope("quick") as p:
+        assert p == "quick" and config.get_profile() == "quick"
+        assert config.figures_dir() == root / "runs" / "figures_quick"
+    assert config.get_profile() == "full" and config.figures_dir() == root / "figures"  # restored
+    monkeypatch.setenv("PDLIB_FIGURES", str(tmp_path / "f"))
+    with config.profile_scope("quick"):
+        assert config.figures_dir() == tmp_path / "f"  # the variable wins in every profile
+    monkeypatch.delenv("PDLIB_PROFILE")
+    with config.profile_scope("quick"):
+        pass
+    assert "PDLIB_PROFILE" not in __import__("os").environ
+    with pytest.raises(ValueError, match="unknown profile"):
+        with config.profile_scope("medium"):
+            pass

@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from pdlib.config import figures_dir, get_profile
+from pdlib.config import figures_dir, get_profile, profile_scope
 
 ####################################################################################################
 # Fig. 9: the ten characters
@@ -398,7 +398,8 @@ def make(name: str, profile: str | None = None) -> list[Path]:
     """Make one registered figure (what notebooks call); returns the paths written."""
     if name not in FIGURES:
         raise ValueError(f"unknown figure {name!r}: choose from {list(FIGURES)}")
-    return FIGURES[name].make(get_profile(profile))
+    with profile_scope(get_profile(profile)) as p:  # figures_dir(): quick output apart from figures/
+        return FIGURES[name].make(p)
 
 
 def write_gallery(made: dict[str, list[Path]] | None = None) -> Path:
@@ -447,6 +448,11 @@ def run(profile: str | None = None, only: list[str] | None = None) -> list[Path]
     unknown = [n for n in names if n not in FIGURES]
     if unknown:
         raise ValueError(f"unknown figure(s) {unknown}: choose from {list(FIGURES)}")
+    with profile_scope(profile):  # figures_dir(): quick output apart from the committed figures/
+        return _run(profile, names, only)
+
+
+def _run(profile: str, names: list[str], only) -> list[Path]:
     made, by_name = [], {}
     t_all = time.perf_counter()
     for n in names:
