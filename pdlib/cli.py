@@ -100,7 +100,7 @@ def _add_bench(sub) -> None:
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--profile", choices=PROFILES, default=None, help="train: quick 4 iterations, full 40")
     p.add_argument("--iterations", type=pos_int, default=None, help="train: PPO iterations to time")
-    p.add_argument("--threads", type=pos_int, default=None, help="physics threads (default: every core)")
+    p.add_argument("--threads", type=pos_int, default=None, help="threads: physics (sim, train), torch (sample); default: every core")
     p.set_defaults(func=_cmd_bench)
 
 
@@ -258,7 +258,9 @@ def _add_dm(sub) -> None:
 
 
 def _bench_sample(args: argparse.Namespace) -> dict:
-    """Seconds to sample 64 policies with 50 DDIM steps from the ``small`` DiT (median of 3)."""
+    """Seconds to sample 64 policies with 50 DDIM steps from the ``small`` DiT (median of 3), with
+    ``--threads`` torch threads (default: every core) and, in the same run, with one."""
+    import os
     import statistics
     import time
 
@@ -268,22 +270,31 @@ def _bench_sample(args: argparse.Namespace) -> dict:
     from pdlib.diffusion.dit import build_dit
 
     n, steps, cond_dim = 64, 50, 10
-    # One thread: at batch 64 the matmuls are small, and on a shared 2-core machine two threads
-    # oversubscribe (measured 25 s instead of 2.6 s while another job ran).
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
+    threads = args.threads or os.cpu_count() or 1
+    before = torch.get_num_threads()
     torch.manual_seed(args.seed)
     model = build_dit("small", cond_dim=cond_dim).eval()  # timing does not depend on the weights
     diffusion = GaussianDiffusion()
     cond = torch.rand(n, cond_dim) * 2 - 1
-    runs = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        diffusion.ddim_sample(model, cond, model.theta_dim, steps=steps, generator=torch.Generator().manual_seed(args.seed))
-        runs.append(time.perf_counter() - t0)
-    torch.set_num_threads(threads)
-    return {"target": "sample", "n": n, "ddim_steps": steps, "seconds": round(statistics.median(runs), 3),
-            "runs": [round(r, 3) for r in runs], "size": "small", "threads": 1}  # fmt: skip
+
+    def median_of_3(k: int) -> tuple[float, list[float]]:
+        # on a busy machine more threads than free cores oversubscribe (measured 25 s instead of
+        # 2.6 s beside a training job): measure on a quiet one
+        torch.set_num_threads(k)
+        runs = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            diffusion.ddim_sample(model, cond, model.theta_dim, steps=steps, generator=torch.Generator().manual_seed(args.seed))
+            runs.append(time.perf_counter() - t0)
+        return statistics.median(runs), runs
+
+    try:
+        sec, runs = median_of_3(threads)
+        sec1, runs1 = median_of_3(1) if threads != 1 else (sec, runs)
+    finally:
+        torch.set_num_threads(before)
+    return {"target": "sample", "n": n, "ddim_steps": steps, "seconds": round(sec, 3), "threads": threads,
+            "runs": [round(r, 3) for r in runs], "seconds_1_thread": round(sec1, 3), "size": "small"}  # fmt: skip
 
 
 BENCH_TARGETS["sample"] = _bench_sample

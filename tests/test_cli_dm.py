@@ -74,3 +74,8 @@ def test_bench_sample_prints_one_json_line(monkeypatch, capsys):
     lines = capsys.readouterr().out.strip().splitlines()
     res = json.loads(lines[-1])
     assert len(lines) == 1 and res["n"] == 64 and res["ddim_steps"] == 50 and res["seconds"] > 0
+    assert res["seconds_1_thread"] > 0 and res["threads"] >= 1
+    before = torch.get_num_threads()
+    assert cli.main(["bench", "sample", "--json", "--threads", "1"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["threads"] == 1 and res["seconds_1_thread"] == res["seconds"] and torch.get_num_threads() == before
