@@ -188,14 +188,15 @@ def _manifest_entry(ps: PolicySet, index: int) -> dict:
     return ps.meta[index]
 
 
-def _template(ps: PolicySet, index: int) -> tuple[dict, dict | None, dict]:
+def _template(ps: PolicySet, index: int, several_motions: bool = False) -> tuple[dict, dict | None, dict]:
     """(the training policy's metadata or a stand-in from its manifest entry, its input
-    normalisation arrays or None, where it came from)."""
+    normalisation arrays or None, where it came from). A set of several motions is refused unless
+    ``several_motions`` (the caller then says which motion the policy imitates)."""
     from pdlib.rl import policy as P
 
     e = _manifest_entry(ps, index)
     motions = {m.get("condition", {}).get("motion") for m in ps.meta} - {None}
-    if len(motions) > 1:
+    if len(motions) > 1 and not several_motions:
         raise ValueError(f"the training policies imitate several motions ({', '.join(sorted(motions))}): a policy "
                          "for a body needs a set of one motion")  # fmt: skip
     source = dict(job=e.get("job"), set=e.get("set"), file=e.get("file"), sha256=e.get("sha256"))
@@ -226,12 +227,13 @@ def _template(ps: PolicySet, index: int) -> tuple[dict, dict | None, dict]:
 
 
 def runnable_policy(train_set: PolicySet, theta, morph, terrain=None, generated: dict | None = None,
-                    template: int | None = None, name: str = "generated"):  # fmt: skip
+                    template: int | None = None, name: str = "generated", motion: str | None = None):  # fmt: skip
     """A :class:`~pdlib.rl.policy.Policy` of ``theta`` (the set's layout) for body ``morph`` and
     ``terrain`` (None: flat), with the motion, reward, observation size, action std and simulation
     settings of a training policy: ``template`` (an index of ``train_set``; default the policy
     of the nearest training condition). ``generated`` (how the theta was made) is stored under
-    the metadata key ``generated``, with the template added.
+    the metadata key ``generated``, with the template added. ``motion``: the motion the policy
+    imitates (needed for a set of several motions; default the template's).
 
     The big actor's input normalisation is not part of ``theta``: it is copied from the
     template. ValueError for a synthetic set or one without metadata (:func:`policyset.load`
@@ -249,7 +251,9 @@ def runnable_policy(train_set: PolicySet, theta, morph, terrain=None, generated:
         template = nearest(train_set, condition_row(train_set.cond_names, body, terr))[0] if kind else 0
     if not 0 <= template < len(train_set):
         raise ValueError(f"template {template} is not an index of the {len(train_set)} training policies")
-    meta, norm, source = _template(train_set, template)
+    meta, norm, source = _template(train_set, template, several_motions=motion is not None)
+    if motion is not None:  # a set of several motions (the motion model): the caller's clock
+        meta = dict(meta, motion=motion)
 
     lay = train_set.layout
     shapes = [tuple(s) for _, s in lay]

@@ -120,7 +120,7 @@ def morphology_model(profile: str | None = None, set_name=SET, out_dir=None, ret
     ``overrides`` change any field). With ``out_dir``, a checkpoint there made with the same
     config from the same policy files (names and SHA-256) is loaded instead of retrained
     (``retrain`` forces training); the model then carries ``checkpoint_sha256``."""
-    from pdlib.diffusion import dm, generate
+    from pdlib.diffusion import dm
     from pdlib.policyset import dataset as policyset
 
     profile = get_profile(profile)
@@ -128,6 +128,15 @@ def morphology_model(profile: str | None = None, set_name=SET, out_dir=None, ret
     if profile == "quick":
         ps = one_per_body(ps)
     cfg = dm.TrainConfig.for_profile(profile, cond="scalar", **overrides)
+    return train_or_load(ps, cfg, out_dir, retrain=retrain, progress=progress, log=log)
+
+
+def train_or_load(ps, cfg, out_dir=None, retrain: bool = False, progress: bool = True, log=print):
+    """A :class:`~pdlib.diffusion.dm.PolicyDiffusion` trained on the policy set ``ps`` with
+    ``cfg``; with ``out_dir``, a checkpoint there made with the same config from the same policy
+    files (names and SHA-256) is loaded instead (``retrain`` forces training)."""
+    from pdlib.diffusion import dm, generate
+
     ckpt = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
     if ckpt is not None and ckpt.is_file() and not retrain:
         pd = generate.load_model(ckpt)

@@ -1,0 +1,311 @@
+"""New motions from the diffusion model's condition (paper Sec. 5.3, Figs. 13-16), measured.
+
+The motion-combination model (Table 1, "12 Motions Comb.") is a DiT trained on the motion set
+(``motions``: eight motion types x 5 trainings, all from the T-pose CNP), conditioned not on a
+one-hot motion label but on each policy's first ``k = 12`` principal-component scores
+(:class:`pdlib.diffusion.conditions.PCACondition`, the PCA of notebook 01). A policy *between*
+two motions is sampled at the interpolated condition ``(1 - s) c_a + s c_b``, where ``c_a`` and
+``c_b`` are the mean scores of the two motions' clusters (:func:`condition_policy`). The paper
+shows a gradual change from slow walk to fast walk where direct weight interpolation of two
+independently trained policies breaks in the middle (Fig. 13), and that the generated path bends
+through PCA space (Fig. 16).
+
+This module measures it with the same point-by-point measure as Figs. 22-23
+(:func:`pdlib.figures.interpolation.measure_path`: falls, forward speed, cadence, DTW against
+the nearer end), for each pair of :data:`PAIRS` and both methods, draws the curves
+(``figures/fig13_14_interpolation.png``), the paths in the set's 2-D PCA with their curvature
+(``figures/fig16_pca_paths.png``) and a video of the character at several s
+(``figures/fig14_slow_to_fast.mp4``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from pdlib.config import get_profile
+from pdlib.figures import interpolation as IP
+from pdlib.figures import morphology as MO
+
+MOTION_SET = "motions"
+PAIRS = (("walk", "walk_fast"), ("walk", "walk_slow"), ("walk", "punch"))
+"""(a, b) pairs interpolated: two pairs of neighbouring clusters (Fig. 14: slow to fast walk) and
+one of clusters that are not neighbours (the paper: forward and backward walking give an
+incoherent policy)"""
+TARGET = dict(pair=("walk", "walk_fast"), max_fall_rate=0.20, min_spearman=0.9)
+"""issue 19: condition interpolation walk -> fast walk falls in <= 20 % at every s, and its forward
+speed rises with s (Spearman >= 0.9)"""
+REPORT = "fig13_16_motion_model.json"
+
+
+def model_dir(profile: str) -> Path:
+    """``runs/dm_motions_<profile>``: where the motion model is kept."""
+    return MO.runs_dir() / f"dm_{MOTION_SET}_{profile}"
+
+
+def motion_model(profile: str | None = None, set_name=MOTION_SET, out_dir=None, retrain: bool = False,
+                 progress: bool = True, log=print, **overrides):  # fmt: skip
+    """The DiT on the motion set conditioned on ``pca_k`` principal components of theta (paper:
+    12; fewer when the set has fewer policies than 13), trained or loaded as
+    :func:`pdlib.figures.morphology.train_or_load` does. ``quick``: the tiny DiT and two policies
+    per motion; ``full``: the small DiT on every policy of the set."""
+    from pdlib.diffusion import dm
+    from pdlib.policyset import dataset as policyset
+    from pdlib.policyset.pca import motion_labels
+
+    profile = get_profile(profile)
+    ps = policyset.load(set_name, split="train", cond="motion")
+    if profile == "quick":
+        labels, seen, keep = motion_labels(ps), {}, []
+        for i, m in enumerate(labels):
+            if seen.get(m, 0) < 2:
+                seen[m] = seen.get(m, 0) + 1
+                keep.append(i)
+        ps = ps.subset(keep)
+    n_train = len(ps) - max(1, int(round(0.1 * len(ps)))) if len(ps) > 2 else len(ps)
+    k = min(12, max(1, n_train - 1))
+    cfg = dm.TrainConfig.for_profile(profile, cond="pca", pca_k=overrides.pop("pca_k", k), **overrides)
+    return MO.train_or_load(ps, cfg, out_dir, retrain=retrain, progress=progress, log=log)
+
+
+def cluster_scores(model, motion: str) -> np.ndarray:
+    """Mean raw PCA scores ``(k,)`` of the model's training policies of ``motion`` (the cluster's
+    centre in the condition space). ValueError naming the motions present when it has none."""
+    from pdlib.policyset.pca import motion_labels
+
+    pd = MO._as_model(model)
+    labels = motion_labels(pd.train_set)
+    idx = [i for i, m in enumerate(labels) if m == motion]
+    if not idx:
+        raise ValueError(f"the model has no training policy of {motion!r} (it has {sorted(set(labels))})")
+    return pd.condition.scores(pd.train_set.theta[idx]).mean(0)
+
+
+def _template(pd, motion: str) -> int:
+    from pdlib.policyset.pca import motion_labels
+
+    return motion_labels(pd.train_set).index(motion)
+
+
+def condition_policy(model, motion_a: str, motion_b: str, s: float, seed: int = 0, ddim_steps: int = 50):
+    """The policy the model samples at the condition ``(1 - s) c_a + s c_b`` between the two
+    clusters' mean scores (:func:`cluster_scores`), on the clock of
+    :func:`pdlib.figures.interpolation.clock_motion`, its settings from a training policy of the
+    nearer end's motion."""
+    from pdlib.diffusion import baselines as B
+    from pdlib.diffusion.interpolate import lerp
+
+    pd = MO._as_model(model)
+    if pd.condition.kind != "pca":
+        raise ValueError(f"this model's condition is {pd.condition.kind!r}: condition interpolation needs a model "
+                         "conditioned on PCA scores (motion_model)")  # fmt: skip
+    raw = lerp(cluster_scores(pd, motion_a), cluster_scores(pd, motion_b), float(s))
+    theta = pd.sample(pd.cond_from_raw(raw[None]), ddim_steps=ddim_steps, seed=seed)[0]
+    if not np.isfinite(theta).all():
+        raise ValueError("the sampled theta holds non-finite values (a diverged model?)")
+    info = dict(method="condition_interpolation", a=motion_a, b=motion_b, s=float(s), seed=int(seed),
+                ddim_steps=int(ddim_steps), model_sha256=MO.model_checksum(pd), pca_scores=raw.tolist())  # fmt: skip
+    nearer = motion_a if s < 0.5 else motion_b
+    return B.runnable_policy(pd.train_set, theta, "A", template=_template(pd, nearer), generated=info,
+                             name=f"cond-{motion_a}-{motion_b}-{s:g}", motion=IP.clock_motion(motion_a, motion_b, float(s)))  # fmt: skip
+
+
+def end_policies(set_name: str, motion_a: str, motion_b: str, seed: int = 0):
+    """The set's seed-``seed`` policies of the two motions (the ends of a direct interpolation);
+    FileNotFoundError naming the build command when one is not built."""
+    from pdlib.rl import policy as P
+
+    built = dict(IP.set_policies(set_name))
+    out = []
+    for m in (motion_a, motion_b):
+        job = next((j for j in built if j.startswith(f"{m}-") and j.endswith(f"-s{seed}")), None)
+        if job is None:
+            raise FileNotFoundError(f"no {m} policy with seed {seed} in the set {set_name} yet: pdlib set build {set_name}")
+        out.append(P.load(built[job]))
+    return out
+
+
+def paths(model, profile: str | None = None, pairs=PAIRS, set_name=MOTION_SET, cache=None, progress: bool = True,
+          seed: int = 0, ddim_steps: int = 50) -> list[dict]:  # fmt: skip
+    """For each pair: the condition path (sampled by the model) and the direct one (the set's
+    two seed-``seed`` policies, weight by weight), each measured point by point
+    (:func:`pdlib.figures.interpolation.measure_path`, cached). Each result also holds
+    ``"method"`` and ``"pair"``."""
+    pd = MO._as_model(model)
+    cfg = IP.PathConfig.for_profile(profile)
+    out = []
+    for a, b in pairs:
+        key = dict(model=MO.model_checksum(pd), seed=seed, ddim_steps=ddim_steps)
+        r = IP.measure_path(lambda s, a=a, b=b: condition_policy(pd, a, b, s, seed=seed, ddim_steps=ddim_steps), a, b, cfg,
+                            label=f"{a} -> {b}: condition (model)", cache=cache, key=key, progress=progress)  # fmt: skip
+        out.append(dict(r, method="condition", pair=[a, b]))
+        pa, pb = end_policies(set_name, a, b, seed)
+        key = dict(a=IP.policy_id(pa), b=IP.policy_id(pb))
+        r = IP.measure_path(lambda s, pa=pa, pb=pb: IP.weight_policy(pa, pb, s), a, b, cfg,
+                            label=f"{a} -> {b}: weights (direct)", cache=cache, key=key, progress=progress)  # fmt: skip
+        out.append(dict(r, method="direct", pair=[a, b]))
+    return out
+
+
+####################################################################################################
+# Fig. 16: the paths in the set's PCA, and their curvature
+####################################################################################################
+
+
+def set_pca(set_name=MOTION_SET):
+    """``(ThetaPCA with 2 components, PolicySet, labels)`` of the motion set (notebook 01's
+    definition: :func:`pdlib.policyset.pca.fit_pca` on every policy of the set)."""
+    from pdlib.policyset import dataset as policyset
+    from pdlib.policyset.pca import fit_pca, motion_labels
+
+    ps = policyset.load(set_name, split=None, cond="motion")
+    return fit_pca(ps, 2), ps, motion_labels(ps)
+
+
+def curvature(result: dict, pca) -> dict:
+    """:func:`pdlib.diffusion.interpolate.path_curvature` of a path's policies in the set's 2-D
+    PCA (``pca2``) and in the full weight space (``theta``)."""
+    from pdlib.diffusion.interpolate import path_curvature
+
+    th = np.asarray(result["thetas"], np.float64)
+    return dict(pca2=path_curvature(pca.project(th, 2)), theta=path_curvature(th))
+
+
+def fig16(results: list[dict], pca, ps, labels, name: str = "fig16_pca_paths"):
+    """The set's policies in its 2-D PCA coloured by motion, and every path through it (generated:
+    solid, direct: dashed), with each path's length over chord in the legend."""
+    import matplotlib.pyplot as plt
+
+    from pdlib.figures import plots
+
+    pts = pca.project(ps, 2)
+    fig, ax = plt.subplots(figsize=(7.5, 6))
+    motions = sorted(set(labels))
+    cmap = plt.get_cmap("tab10")
+    for i, m in enumerate(motions):
+        sel = [j for j, x in enumerate(labels) if x == m]
+        ax.scatter(pts[sel, 0], pts[sel, 1], s=28, color=cmap(i % 10), label=m, alpha=0.8)
+    for r in results:
+        p = pca.project(np.asarray(r["thetas"], np.float64), 2)
+        c = curvature(r, pca)["pca2"]["length_over_chord"]
+        ax.plot(p[:, 0], p[:, 1], "-" if r["method"] == "condition" else "--", marker="o", ms=2.5, lw=1.2,
+                label=f"{r['label']} (length/chord {c:.2f})")  # fmt: skip
+    ax.set_xlabel(f"PC1 ({100 * pca.explained_variance_ratio[0]:.0f} %)")
+    ax.set_ylabel(f"PC2 ({100 * pca.explained_variance_ratio[1]:.0f} %)")
+    ax.legend(fontsize=6, loc="best")
+    ax.set_title("Paths between motions in the motion set's 2-D PCA (cf. paper Figs. 16, 22)", fontsize=10)
+    fig.tight_layout()
+    return fig, plots.save_figure(fig, name)
+
+
+def fig14_video(model, a: str = "walk", b: str = "walk_fast", s_values=(0.0, 0.25, 0.5, 0.75, 1.0), seconds: float = 4.0,
+                seed: int = 0, ddim_steps: int = 50, name: str = "fig14_slow_to_fast", strip_frames: int = 5) -> list[Path]:  # fmt: skip
+    """``figures/<name>.mp4``: the character under the generated policy at each of ``s_values``
+    side by side, from the same start, and a film strip ``figures/<name>.png``."""
+    import matplotlib.pyplot as plt
+
+    from pdlib.body import character
+    from pdlib.config import figures_dir
+    from pdlib.figures import plots
+    from pdlib.sim import render
+
+    mj = character.load_model("A")
+    vids, labels = [], []
+    for s in s_values:
+        pol = condition_policy(model, a, b, s, seed=0, ddim_steps=ddim_steps)
+        sim, _, fell = render.policy_rollout_qpos(pol, seconds, seed=seed)
+        vids.append(render.render_qpos(mj, sim))
+        labels.append(f"s = {s:g} ({pol.motion})" + (" - fell" if fell else ""))
+    n = max(len(v) for v in vids)
+    vids = [MO._pad(v, n) for v in vids]
+    paths = [render.write_video(figures_dir() / f"{name}.mp4", render.side_by_side(*vids, labels=labels), fps=30)]
+    idx = np.linspace(0, n - 1, strip_frames).astype(int)
+    fig, axes = plt.subplots(len(vids), strip_frames, figsize=(1.4 * strip_frames, 2.0 * len(vids)), squeeze=False)
+    H, W = vids[0].shape[1:3]
+    crop = (slice(int(0.10 * H), int(0.97 * H)), slice(int(0.25 * W), int(0.75 * W)))
+    for r, (vid, lab) in enumerate(zip(vids, labels)):
+        for c, i in enumerate(idx):
+            ax = axes[r, c]
+            ax.imshow(vid[i][crop])
+            ax.set_xticks([]), ax.set_yticks([])
+            if r == 0:
+                ax.set_title(f"t = {i / 30:.1f} s", fontsize=8)
+            if c == 0:
+                ax.set_ylabel(lab, fontsize=6)
+    fig.suptitle(f"Generated policies from {a} (s = 0) to {b} (s = 1) (cf. paper Figs. 14-15)", fontsize=9)
+    paths.insert(0, plots.save_figure(fig, name))
+    plt.close(fig)
+    return paths
+
+
+####################################################################################################
+# The numbers and the registry's entry
+####################################################################################################
+
+
+def report(results: list[dict], pca) -> dict:
+    """Per path :func:`pdlib.figures.interpolation.path_summary` and :func:`curvature`, and the
+    issue's check on :data:`TARGET`'s pair (condition path)."""
+    rows = []
+    for r in results:
+        rows.append(dict(IP.path_summary(r), method=r["method"], pair=r["pair"], curvature=curvature(r, pca),
+                         points=[{k: p[k] for k in ("s", "motion", "fall_rate", "forward_speed", "step_frequency", "dtw")}
+                                 for p in r["points"]]))  # fmt: skip
+    a, b = TARGET["pair"]
+    cond = next((x for x in rows if x["method"] == "condition" and x["pair"] == [a, b]), None)
+    direct = next((x for x in rows if x["method"] == "direct" and x["pair"] == [a, b]), None)
+    check = dict(target=f"condition interpolation {a} -> {b}: <= {100 * TARGET['max_fall_rate']:.0f} % falls at every s "
+                        f"and forward speed Spearman >= {TARGET['min_spearman']}", ok=None)  # fmt: skip
+    if cond is not None:
+        check.update(worst_fall_rate=cond["max_fall_rate"], worst_s=cond["worst_s"], spearman=cond["speed_spearman"],
+                     ok=bool(cond["max_fall_rate"] <= TARGET["max_fall_rate"]
+                             and cond["speed_spearman"] >= TARGET["min_spearman"]))  # fmt: skip
+    if direct is not None:
+        check["direct"] = dict(worst_fall_rate=direct["max_fall_rate"], worst_s=direct["worst_s"])
+    settings = results[0]["key"]["settings"] if results else None
+    return dict(settings=settings, paths=rows, check=check)
+
+
+def make_fig13_16(profile: str) -> list[Path]:
+    """Train (or load) the motion model, measure every path (cached in ``runs/interpolation``),
+    draw Figs. 13-14 and 16, film Fig. 14 and write the report."""
+    import matplotlib.pyplot as plt
+
+    from pdlib.config import atomic_path, figures_dir
+
+    profile = get_profile(profile)
+    model = motion_model(profile, out_dir=model_dir(profile))
+    pairs = PAIRS[:1] if profile == "quick" else PAIRS
+    res = paths(model, profile, pairs, cache=MO.runs_dir() / "interpolation")
+    fig, png = IP.plot_paths(res, "fig13_14_interpolation")
+    plt.close(fig)
+    pca, ps, labels = set_pca()
+    fig, png16 = fig16(res, pca, ps, labels)
+    plt.close(fig)
+    rep = report(res, pca)
+    out = figures_dir() / REPORT
+    with atomic_path(out) as tmp:
+        tmp.write_text(json.dumps(rep, indent=1))
+    for r in rep["paths"]:
+        print(f"{r['label']}: worst falls {100 * r['max_fall_rate']:.1f} % at s = {r['worst_s']:g}; speed "
+              f"{r['speed_ends'][0]:.2f} -> {r['speed_ends'][1]:.2f} m/s (Spearman {r['speed_spearman']:.2f}); "
+              f"length/chord in 2-D PCA {r['curvature']['pca2']['length_over_chord']:.2f}")  # fmt: skip
+    word = {True: "met", False: "NOT met", None: "not checked"}[rep["check"]["ok"]]
+    print(f"{rep['check']['target']}: {word}")
+    vids = fig14_video(model, seconds=4.0 if profile == "full" else 1.0)
+    return [png, png16, out, *vids]
+
+
+def measured_fig13_16() -> str:
+    """The gallery's line, read from the report."""
+    from pdlib.config import figures_dir
+
+    path = figures_dir() / REPORT
+    if not path.is_file():
+        raise FileNotFoundError(f"{path.name} is not there yet: pdlib reproduce --only fig13_16")
+    rep = json.loads(path.read_text())
+    parts = [f"{r['label']}: worst {100 * r['max_fall_rate']:.0f} % at s = {r['worst_s']:g}, length/chord "
+             f"{r['curvature']['pca2']['length_over_chord']:.2f}" for r in rep["paths"]]  # fmt: skip
+    return "; ".join(parts)

@@ -1,0 +1,137 @@
+"""The motion-combination model (pdlib.figures.motion_model, paper Figs. 13-16) end to end on a
+tiny model: cluster centres, condition interpolation on the interpolated clock, both paths
+measured, their curvature (a direct path is straight in PCA space: closed form), the report's
+check and the figures.
+
+The set is made without RL (as test_morphology_figures): the shipped walk plus a per-motion
+offset (so the clusters separate) and small per-seed noise, saved as policy files with a spec and
+a manifest of the builder's form.
+"""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from pdlib.body import character as C
+from pdlib.figures import interpolation as IP
+from pdlib.figures import motion_model as MM
+from pdlib.rl import policy as P
+
+torch.set_num_threads(1)
+
+MOTIONS = ("walk", "walk_fast", "punch")
+SPEC = """name = "tiny_motions"
+cnp = "base/tpose"
+samples = 1000
+""" + "".join(f'\n[[group]]\nmotion = "{m}"\nseeds = [0, 1]\n' for m in MOTIONS)
+
+
+def make_tiny_motion_set(root):
+    spec = root / "tiny_motions.toml"
+    spec.write_text(SPEC)
+    folder = root / "tiny_motions"
+    folder.mkdir()
+    base = P.load(P.resolve("base/walk"))
+    rng = np.random.default_rng(0)
+    morph = dataclasses.asdict(C.get_morphology("A"))
+    man = {"set": "tiny_motions", "jobs": {}, "builds": []}
+    for k, motion in enumerate(MOTIONS):
+        offset = 0.01 * rng.standard_normal(base.theta.shape).astype(np.float32)
+        for seed in (0, 1):
+            name = f"{motion}-A-s{seed}"
+            actor = P.CompactActor(225, action_std=0.05)
+            actor.set_theta(base.theta + offset + 0.001 * rng.standard_normal(base.theta.shape).astype(np.float32))
+            meta = {x: v for x, v in base.meta.items() if x not in ("format_version", "metrics")}
+            meta.update(name=name, motion=motion, morphology=morph, seed=seed,
+                        set=dict(name="tiny_motions", job=name, split="train"))  # fmt: skip
+            path = P.save(folder / f"{name}.policy", actor, meta)
+            man["jobs"][name] = dict(job=name, split="train", file=path.name, sha256=P.file_sha256(path), fall_rate=0.0,
+                                     condition=dict(motion=motion, body="A", morphology=morph,
+                                                    terrain=dict(spatial_scale=1.0, depth=0.0, seed=0)))  # fmt: skip
+    (folder / "manifest.json").write_text(json.dumps(man, indent=1))
+    return spec
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("motions")
+    spec = make_tiny_motion_set(root)
+    model = MM.motion_model("quick", set_name=spec, out_dir=root / "run", progress=False, log=None, steps=20, val_every=20)
+    return root, spec, model
+
+
+def test_the_model_is_conditioned_on_pca_scores_and_knows_the_cluster_centres(tiny):
+    _, _, model = tiny
+    assert model.condition.kind == "pca" and 1 <= model.condition.k <= 12
+    from pdlib.policyset.pca import motion_labels
+
+    labels = motion_labels(model.train_set)
+    for m in set(labels):
+        idx = [i for i, x in enumerate(labels) if x == m]
+        want = (model.train_set.theta[idx].astype(np.float64) - model.condition.mean) @ model.condition.components.T
+        np.testing.assert_allclose(MM.cluster_scores(model, m), want.mean(0), rtol=1e-6, atol=1e-9)
+    with pytest.raises(ValueError, match="no training policy of 'cartwheel'"):
+        MM.cluster_scores(model, "cartwheel")
+
+
+def test_condition_policy_runs_on_the_interpolated_clock(tiny):
+    _, _, model = tiny
+    from pdlib.policyset.pca import motion_labels
+
+    have = set(motion_labels(model.train_set))
+    if not {"walk", "walk_fast"} <= have:
+        pytest.skip("the validation split took a whole cluster")
+    mid = MM.condition_policy(model, "walk", "walk_fast", 0.5, ddim_steps=4)
+    assert mid.motion == "walk@1.15x" and mid.meta["generated"]["s"] == 0.5
+    assert mid.meta["generated"]["method"] == "condition_interpolation" and np.isfinite(mid.theta).all()
+    assert MM.condition_policy(model, "walk", "walk_fast", 1.0, ddim_steps=4).motion == "walk_fast"
+    # the same seed: the same policy; the ends are the model's samples at the cluster centres
+    again = MM.condition_policy(model, "walk", "walk_fast", 0.5, ddim_steps=4)
+    np.testing.assert_array_equal(mid.theta, again.theta)
+
+
+def test_paths_report_curvature_and_figures(tiny, figdir):
+    root, spec, model = tiny
+    from pdlib.policyset.pca import motion_labels
+
+    if not {"walk", "walk_fast"} <= set(motion_labels(model.train_set)):
+        pytest.skip("the validation split took a whole cluster")
+    import pdlib.figures.interpolation as ipm
+
+    cfg = IP.PathConfig(points=3, rollouts=2, seconds=1.0)
+    orig = ipm.PathConfig.for_profile
+    ipm.PathConfig.for_profile = classmethod(lambda cls, profile=None, **o: cfg)
+    try:
+        res = MM.paths(model, "quick", (("walk", "walk_fast"),), set_name=spec, cache=root / "cache", progress=False,
+                       ddim_steps=4)  # fmt: skip
+    finally:
+        ipm.PathConfig.for_profile = orig
+    assert [r["method"] for r in res] == ["condition", "direct"] and all(r["pair"] == ["walk", "walk_fast"] for r in res)
+    assert [p["motion"] for p in res[0]["points"]] == ["walk", "walk@1.15x", "walk_fast"]
+    pca, ps, labels = MM.set_pca(spec)
+    assert len(ps) == 6 and sorted(set(labels)) == sorted(MOTIONS)
+    # direct interpolation is a straight line in weight space, and so in any linear projection of it
+    c = MM.curvature(res[1], pca)
+    assert c["theta"]["length_over_chord"] == pytest.approx(1.0, abs=1e-6)
+    assert c["pca2"]["length_over_chord"] == pytest.approx(1.0, abs=1e-6) and c["pca2"]["max_deviation_rel"] < 1e-6
+    rep = MM.report(res, pca)
+    json.dumps(rep)
+    chk = rep["check"]
+    assert chk["worst_fall_rate"] == max(p["fall_rate"] for p in res[0]["points"])
+    assert chk["ok"] == (chk["worst_fall_rate"] <= 0.2 and chk["spearman"] >= 0.9) or np.isnan(chk["spearman"])
+    assert chk["direct"]["worst_fall_rate"] == max(p["fall_rate"] for p in res[1]["points"])
+    fig, path = MM.fig16(res, pca, ps, labels)
+    assert path == figdir / "fig16_pca_paths.png" and path.stat().st_size > 10_000
+    vids = MM.fig14_video(model, s_values=(0.0, 1.0), seconds=0.3, ddim_steps=4)
+    assert [p.name for p in vids] == ["fig14_slow_to_fast.png", "fig14_slow_to_fast.mp4"]
+
+
+def test_end_policies_name_the_build_command_when_missing(tiny):
+    _, spec, _ = tiny
+    a, b = MM.end_policies(spec, "walk", "punch")
+    assert a.motion == "walk" and b.motion == "punch"
+    with pytest.raises(FileNotFoundError, match="pdlib set build"):
+        MM.end_policies(spec, "walk", "punch", seed=3)
