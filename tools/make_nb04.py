@@ -282,6 +282,45 @@ assert cli.main(["export", str(path), "--onnx", str(onnx_path), "--check"]) == 0
 print(f"{onnx_path}: {onnx_path.stat().st_size / 1e3:.0f} kB")
 """)
 md(r"""
+## 9 · Where it fails (paper Fig. 17)
+
+The paper shows its failures; so do we. Five bodies chosen to sit outside the ten presets' hull
+or to be badly balanced (thighs much shorter than the shins; tall and broad; small with a big
+head; legs longer than D's; high heels with long arms), each with the generated policy and the
+three baselines. Under each picture: its distance from the nearest training body in the
+condition's min-max units, beside the typical spacing of the training bodies (a midpoint test
+body is about 0.38 from A).
+""")
+code(r"""
+paths17 = reproduce.make("fig17", PROFILE)
+display(Image(filename=str(paths17[0])))
+for r in json.loads(paths17[1].read_text())["table"]:
+    print(f"{r['label']:26s} {r['distance']:.2f} from {r['closest_body']}: " +
+          ", ".join(f"{m} {r[m]['fall_rate_pct']:.0f} %" for m in morphology.FAILURE_METHODS if m in r))
+""")
+md(r"""
+## 10 · Bodies and terrains together (paper §5.2, Fig. 12)
+
+The paper adds 12 policies of the default body on rough terrains (`walk_terrain`, fine-tuned from
+`base/walk`) to the 40 of `walk_morph`, conditions one model on 10 + 2 scalars, and reports that
+on unseen terrain x body combinations the generated policy falls less often than the body's RL
+policy trained on flat ground in 63.73 % of them, by 9.24 points on average. The same
+measurement here (`pdlib.figures.terrain`): a grid of unseen terrains (other scales, depths and
+height seeds) x the test bodies; beside the paper's two methods, the body-only model's policy on
+the same terrain, which shows what the terrain policies add.
+""")
+code(r"""
+from pdlib.figures import pca_figures, terrain
+
+if pca_figures.set_built(terrain.TERRAIN_SET):
+    paths12 = terrain.make_fig12(PROFILE)
+    display(Image(filename=str(paths12[0])))
+    render.show_video(render.read_video(paths12[2]), fps=30, title="flat-trained RL | generated, on rough ground")
+else:
+    print(f"{terrain.TERRAIN_SET} is not built yet: pdlib set build {terrain.TERRAIN_SET} --workers 2 "
+          "(12 jobs of about 13 min of a core); then rerun this cell")
+""")
+md(r"""
 ## Summary
 
 * The morphology model is notebook 03's DiT trained on real policies: `walk_morph`'s train split,
