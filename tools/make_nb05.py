@@ -149,19 +149,73 @@ between them belongs to neither. The distances of §1 and the curves of §2 are 
 version of this argument.
 """)
 md(r"""
-## 5 · What waits: the motion-combination model (Figs. 13-16)
+## 5 · The motion-combination model (Figs. 13-16)
 
 The paper's model is a DiT conditioned on the first 12 principal components of a motion set; a
-policy between two clusters is sampled at an interpolated condition, and its path through PCA
-space bends (Fig. 16), where direct interpolation between independently trained walk and fast walk
-breaks (Fig. 13). Both need the `motions` set (walk, walk_slow, walk_fast, run, punch, kick, spin,
-jump x 5 seeds, from the T-pose CNP): its state now:
+policy between two clusters is sampled at an interpolated condition `(1 - s) c_a + s c_b` (the
+clusters' mean scores), and its path through PCA space bends (Fig. 16), where direct
+interpolation between independently trained walk and fast walk breaks (Fig. 13). Both need the
+`motions` set (walk, walk_slow, walk_fast, run, punch, kick, spin, jump x 5 seeds, from the
+T-pose CNP). The full profile waits for the whole set; the quick one runs as soon as two walks and
+two fast walks are built (a smoke run of the same code). Its state now:
 """)
 code(r"""
+from collections import Counter
+
+from pdlib.figures import motion_model as MM
+
 spec = builder.load_spec("motions")
 man = builder.read_manifest(spec.default_out(), spec)
 done = [j for j in spec.jobs if j.name in man["jobs"]]
-print(f"motions: {len(done)} of {len(spec.jobs)} policies built (pdlib set build motions --workers 2)")
+per_motion = Counter(j.motion for j in done)
+print(f"motions: {len(done)} of {len(spec.jobs)} policies built (pdlib set build motions --workers 2):",
+      dict(per_motion))
+READY = len(done) == len(spec.jobs) if PROFILE == "full" else all(per_motion[m] >= 2 for m in ("walk", "walk_fast"))
+""")
+md(r"""
+When it is ready: the model, both kinds of path for each pair (each point 64 rollouts of 10 s in
+the full profile, cached in `runs/interpolation`), the curves (Figs. 13-14), the paths in the
+set's 2-D PCA with their length over chord (Fig. 16), and the character at five values of s
+(Figs. 14-15). The check is computed from the report.
+""")
+code(r"""
+if READY:
+    paths_m = MM.make_fig13_16(PROFILE)
+    display(Image(filename=str(paths_m[0])))
+    display(Image(filename=str(paths_m[1])))
+    rep_m = json.loads(paths_m[2].read_text())
+    print(rep_m["check"])
+    render.show_video(render.read_video(paths_m[4]), fps=30, title="generated, s = 0 ... 1")
+else:
+    print("not ready: the motion set is still being built; rerun this section when it is")
+""")
+md(r"""
+A slider over s for the model: sample at the interpolated condition, simulate 4 s, show it, and
+mark where the sample sits in the set's PCA (the other points: the set's policies).
+""")
+code(r"""
+if READY:
+    model_m = MM.motion_model(PROFILE, out_dir=MM.model_dir(PROFILE))
+    pca_m, ps_m, labels_m = MM.set_pca()
+    MPAIRS = {f"{a} -> {b}": (a, b) for a, b in (MM.PAIRS[:1] if PROFILE == "quick" else MM.PAIRS)}
+
+    def view_m(pair, s):
+        t0 = time.perf_counter()
+        a, b = MPAIRS[pair]
+        pol = MM.condition_policy(model_m, a, b, s)
+        render.show_video(render.policy_video(pol, seconds=SECONDS, seed=0)[::2], fps=15)
+        pts, p = pca_m.project(ps_m, 2), pca_m.project(pol.theta[None], 2)[0]
+        fig, ax = plt.subplots(figsize=(4, 3.2))
+        for m in sorted(set(labels_m)):
+            sel = [i for i, x in enumerate(labels_m) if x == m]
+            ax.scatter(pts[sel, 0], pts[sel, 1], s=12, label=m)
+        ax.scatter([p[0]], [p[1]], marker="*", s=160, color="k", label=f"s = {s:g}")
+        ax.legend(fontsize=6)
+        plt.show()
+        print(f"{pair}, s = {s:.2f}, clock {pol.motion}: {time.perf_counter() - t0:.1f} s")
+
+    interact_view(view_m, pair=Dropdown(options=list(MPAIRS)),
+                  s=FloatSlider(min=0, max=1, step=0.1, value=0.5, continuous_update=False))
 """)
 md(r"""
 ## What we found
@@ -169,7 +223,8 @@ md(r"""
 * Read §2's printout: the fine-tuned pair and the pair trained apart, at every s.
 * A fast walk fine-tuned from the walk stays within a few units of it (§1), a walk trained from
   scratch is several times farther.
-* The motion-combination model (condition interpolation, Figs. 13-16) is not built yet.
+* The motion-combination model (condition interpolation, Figs. 13-16): §5, once the motion set
+  is built; until then it says how far the build is.
 
 ## Exercises
 
