@@ -45,3 +45,18 @@ def test_bad_inputs(tmp_path):
         R.render_qpos(model, np.zeros((2, 10)))
     with pytest.raises(ValueError, match="shape"):
         R.write_video(tmp_path / "x.mp4", np.zeros((4, 4, 3), np.uint8))
+
+
+def test_policy_video_every_and_terrain():
+    from pdlib.rl import policy as P
+
+    pol = P.load(P.resolve("base/walk"))
+    full = R.policy_video(pol, seconds=0.3, seed=0, height=64, width=64)
+    half = R.policy_video(pol, seconds=0.3, seed=0, height=64, width=64, every=2)
+    assert len(half) == (len(full) + 1) // 2 and len(full) >= 8  # every second control step
+    np.testing.assert_array_equal(half[0], full[0])
+    np.testing.assert_array_equal(half[1], full[2])
+    rough = R.policy_video(pol, seconds=0.3, seed=0, height=64, width=64, every=2, terrain="0.5,1.0,3")
+    assert rough.shape == half.shape and not np.array_equal(rough[0], half[0])  # the ground is drawn
+    with pytest.raises(ValueError, match="every"):
+        R.policy_video(pol, seconds=0.3, every=0)

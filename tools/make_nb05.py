@@ -129,7 +129,7 @@ PAIRS["walk -> walk_scratch (trained apart)"] = scratch
 def view(pair, s):
     t0 = time.perf_counter()
     pol = IP.weight_policy(walk, PAIRS[pair], s)
-    frames = render.policy_video(pol, seconds=SECONDS, seed=0)[::2]
+    frames = render.policy_video(pol, seconds=SECONDS, seed=0, every=2)
     render.show_video(frames, fps=15)
     r = IP.measure_point(pol, IP.PathConfig(rollouts=8, seconds=SECONDS))
     speed = "-" if r["forward_speed"] is None else f"{r['forward_speed']:.2f} m/s"
@@ -203,7 +203,7 @@ if READY:
         t0 = time.perf_counter()
         a, b = MPAIRS[pair]
         pol = MM.condition_policy(model_m, a, b, s)
-        render.show_video(render.policy_video(pol, seconds=SECONDS, seed=0)[::2], fps=15)
+        render.show_video(render.policy_video(pol, seconds=SECONDS, seed=0, every=2), fps=15)
         pts, p = pca_m.project(ps_m, 2), pca_m.project(pol.theta[None], 2)[0]
         fig, ax = plt.subplots(figsize=(4, 3.2))
         for m in sorted(set(labels_m)):

@@ -558,7 +558,7 @@ def fig10(model, bodies=FIG10_BODIES, seconds: float = 4.0, seed: int = 0, set_n
     H, W = panels[0][1][0].shape[1:3]
     crop = (slice(int(0.10 * H), int(0.97 * H)), slice(int(0.25 * W), int(0.75 * W)))
     fig, axes = plt.subplots(3 * len(panels), strip_frames, figsize=(1.5 * strip_frames, 2.1 * 3 * len(panels)),
-                             squeeze=False)  # fmt: skip
+                             squeeze=False, layout="constrained")  # fmt: skip  (constrained: no band under the title)
     for p, (body, vids, labels) in enumerate(panels):
         for k, (vid, lab) in enumerate(zip(vids, labels)):
             vid = _pad(vid, n)

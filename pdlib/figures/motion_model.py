@@ -222,7 +222,8 @@ def fig14_video(model, a: str = "walk", b: str = "walk_fast", s_values=(0.0, 0.2
     vids = [MO._pad(v, n) for v in vids]
     paths = [render.write_video(figures_dir() / f"{name}.mp4", render.side_by_side(*vids, labels=labels), fps=30)]
     idx = np.linspace(0, n - 1, strip_frames).astype(int)
-    fig, axes = plt.subplots(len(vids), strip_frames, figsize=(1.4 * strip_frames, 2.0 * len(vids)), squeeze=False)
+    fig, axes = plt.subplots(len(vids), strip_frames, figsize=(1.4 * strip_frames, 2.0 * len(vids)), squeeze=False,
+                             layout="constrained")  # fmt: skip
     H, W = vids[0].shape[1:3]
     crop = (slice(int(0.10 * H), int(0.97 * H)), slice(int(0.25 * W), int(0.75 * W)))
     for r, (vid, lab) in enumerate(zip(vids, labels)):

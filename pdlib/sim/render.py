@@ -279,15 +279,21 @@ def policy_rollout_qpos(pol, seconds: float = 4.0, seed: int = 0, **env_override
 
 
 def policy_video(pol, seconds: float = 4.0, seed: int = 0, height: int = DEFAULT_SIZE[0],
-                 width: int = DEFAULT_SIZE[1], **env_overrides) -> np.ndarray:
-    """Frames of a policy rollout (left) beside its reference motion replayed kinematically (right)."""
+                 width: int = DEFAULT_SIZE[1], every: int = 1, **env_overrides) -> np.ndarray:
+    """Frames of a policy rollout (left) beside its reference motion replayed kinematically (right),
+    on the rollout's body and terrain. ``every``: render every ``every``-th control step only
+    (2: 15 frames per second, half the rendering time; show the video at ``30 / every`` fps)."""
     from pdlib.body import character
+    from pdlib.body.terrain import Terrain
     from pdlib.sim import rollout
 
+    if int(every) != every or every < 1:
+        raise ValueError(f"every must be a whole number >= 1, got {every}")
     cfg = rollout.env_config(pol, **env_overrides)
     sim, ref, fell = policy_rollout_qpos(pol, seconds, seed, **env_overrides)
-    model = character.load_model(cfg.morph)
-    a = render_qpos(model, sim, height, width)
-    b = render_qpos(model, ref, height, width)
+    terr = Terrain.parse(cfg.terrain if not isinstance(cfg.terrain, list) else cfg.terrain[0])
+    model = character.load_model(cfg.morph, None if terr.is_flat else terr)
+    a = render_qpos(model, sim[:: int(every)], height, width)
+    b = render_qpos(model, ref[:: int(every)], height, width)
     tag = " (fell)" if fell else ""
     return side_by_side(a, b, labels=[f"simulated: {pol.meta.get('name', pol.motion)}{tag}", "reference (kinematic)"])
