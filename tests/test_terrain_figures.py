@@ -75,8 +75,8 @@ def test_compare_end_to_end_summary_cache_and_figure(tiny, figdir, monkeypatch):
     res = TE.compare(models, cfg, cache=root / "cache", progress=False, log=logs.append, set_name=spec)
     json.dumps(res, allow_nan=False)
     for t in cfg.terrains:
-        assert list(res["results"][t]["A+D"]) == ["generated", "rl", "morph_only"]
-        assert list(res["results"][t]["A+J"]) == ["generated", "morph_only"]  # no RL test policy for A+J
+        assert list(res["results"][t]["A+D"]) == ["generated", "rl", "morph_only", "linear"]
+        assert list(res["results"][t]["A+J"]) == ["generated", "morph_only", "linear"]  # no RL test policy for A+J
         for ms in res["results"][t].values():
             for r in ms.values():
                 assert len(r["fall"]) == 3 and r["fall_rate"] == pytest.approx(np.mean(r["fall"]))
@@ -86,6 +86,8 @@ def test_compare_end_to_end_summary_cache_and_figure(tiny, figdir, monkeypatch):
     assert gen[0].meta["terrain"]["depth"] == pytest.approx(0.21) and gen[1] == {}
     rl = TE.method_policy("rl", TE.MO.set_test_bodies(spec)[0], "0.875,0.21,104", models, cfg, "base/walk")
     assert rl[1] == {"terrain": "0.875,0.21,104"}
+    lin = TE.method_policy("linear", TE.MO.set_test_bodies(spec)[0], "0.875,0.21,104", models, cfg, "base/walk")
+    assert lin[0].meta["generated"]["method"] == "linear" and lin[0].meta["terrain"]["depth"] == pytest.approx(0.21)
 
     # the paper's numbers against a hand count over the combinations with both methods
     d = [100 * (res["results"][t]["A+D"]["rl"]["fall_rate"] - res["results"][t]["A+D"]["generated"]["fall_rate"])
@@ -127,5 +129,5 @@ def test_terrain_config_errors():
     with pytest.raises(ValueError, match="out of range"):
         TE.TerrainConfig(terrains=("3.0,0.2,1",))
     q = TE.TerrainConfig.for_profile("quick")
-    assert q.rollouts == 8 and len(q.terrains) == 1 and q.bodies == ("A+D",)
+    assert q.rollouts == 8 and len(q.terrains) == 1 and q.bodies == ("A+D",) and "linear" in q.methods
     assert TE.TerrainConfig.for_profile("full").terrains == TE.TEST_TERRAINS

@@ -14,6 +14,8 @@ method, each over seeded rollouts on the same terrain:
 * ``rl``: the body's RL test policy of ``walk_morph`` (trained on flat ground), run on the terrain;
 * ``morph_only``: the morphology model's policy for the body (it knows no terrain), run on the
   terrain: what adding the terrain policies changes, which the paper does not separate;
+* ``linear``: least squares of theta on the 12 scalars over the same training policies (the
+  closed-form regression the model behaves like on walk_morph, Fig. 11);
 * ``default`` (optional): ``base/walk`` as it is, on that body and terrain.
 
 :func:`compare` caches each (terrain, body, method) in ``runs/fig12``; :func:`summary` gives the
@@ -37,7 +39,7 @@ from pdlib.figures import morphology as MO
 
 TERRAIN_SET = "walk_terrain"
 SETS = (MO.SET, TERRAIN_SET)
-METHODS = ("generated", "rl", "morph_only", "default")
+METHODS = ("generated", "rl", "morph_only", "linear", "default")
 PAPER = dict(improved_pct=63.73, mean_improvement_pp=9.24)
 """paper Sec. 5.2: the share of terrain x morphology combinations whose fall rate improves, and by
 how much on average"""
@@ -53,8 +55,8 @@ had (1-12)"""
 class TerrainConfig:
     """How :func:`compare` measures each (terrain, body, method)."""
 
-    rollouts: int = 100
-    """seeded rollouts per combination and method"""
+    rollouts: int = 64
+    """seeded rollouts per combination and method (as Figs. 22-23)"""
     seconds: float = 10.0
     """length of a rollout, seconds"""
     seed: int = 0
@@ -67,12 +69,12 @@ class TerrainConfig:
     """the test terrains, ``"SCALE,DEPTH,SEED"``"""
     bodies: tuple | None = None
     """test bodies (None: walk_morph's whole test split, 18 bodies)"""
-    methods: tuple = ("generated", "rl", "morph_only")
+    methods: tuple = ("generated", "rl", "morph_only", "linear")
     """a subset of :data:`METHODS`"""
 
     @classmethod
     def for_profile(cls, profile: str | None = None, **overrides) -> "TerrainConfig":
-        """``full``: 100 rollouts of 10 s on 6 terrains x 18 bodies; ``quick``: 8 rollouts of 3 s
+        """``full``: 64 rollouts of 10 s on 6 terrains x 18 bodies; ``quick``: 8 rollouts of 3 s
         on one terrain x A+D."""
         profile = get_profile(profile)
         base = dict(rollouts=8, seconds=3.0, terrains=TEST_TERRAINS[3:4], bodies=("A+D",)) if profile == "quick" else {}
@@ -147,6 +149,9 @@ def method_policy(method: str, tb, terrain: str, models: dict, cfg: TerrainConfi
         pol = generate.sample_policy(pd, tb.body, seed=cfg.sample_seed, ddim_steps=cfg.ddim_steps, name=f"morph-only-{tb.body}")
         return pol, {"terrain": terrain}, MO.model_checksum(pd)
     pd = models["terrain"]
+    if method == "linear":
+        pol = generate.sample_policy(pd, tb.body, terrain, method="linear", name=f"linear-{tb.body}")
+        return pol, {}, MO.model_checksum(pd)
     pol = generate.sample_policy(pd, tb.body, terrain, seed=cfg.sample_seed, ddim_steps=cfg.ddim_steps,
                                  name=f"generated-{tb.body}")  # fmt: skip
     return pol, {}, MO.model_checksum(pd)  # the policy's own metadata holds the terrain
@@ -284,7 +289,8 @@ def fig12(result: dict, name: str = "fig12_terrain_morphology"):
     fig, axes = plt.subplots(1, len(panels), figsize=(1.0 + 0.55 * len(terrains) * len(panels) + 0.6 * len(panels),
                                                       1.2 + 0.28 * len(bodies)), squeeze=False)  # fmt: skip
     labels = {"generated": "generated (body + terrain model)", "rl": "RL test policy (flat ground)",
-              "morph_only": "generated (body-only model)", "default": "base/walk as is"}  # fmt: skip
+              "morph_only": "generated (body-only model)", "linear": "linear regression (12 scalars)",
+              "default": "base/walk as is"}  # fmt: skip
     tlabels = [t.rsplit(",", 1)[0].replace(",", "\n") for t in terrains]
     for ax, p in zip(axes[0], panels):
         if p == "rl - generated":
@@ -379,6 +385,7 @@ def make_fig12(profile: str) -> list[Path]:
     plt.close(fig)
     rep = dict(settings=res["settings"], skipped=res["skipped"], summary=summary(res),
                morph_only=summary(res, "morph_only") if "morph_only" in cfg.methods else None,
+               linear=summary(res, "linear") if "linear" in cfg.methods else None,
                rates={m: rate_grid(res, m)[0].round(2).tolist() for m in cfg.methods},
                bodies=rate_grid(res, "generated")[1], terrains=list(res["results"]),
                model_sha256=MO.model_checksum(models["terrain"]))  # fmt: skip
@@ -387,8 +394,9 @@ def make_fig12(profile: str) -> list[Path]:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(rep, indent=1))
     print(format_summary(rep["summary"]))
-    if rep["morph_only"]:
-        print(format_summary(rep["morph_only"]))
+    for k in ("morph_only", "linear"):
+        if rep[k]:
+            print(format_summary(rep[k]))
     paths = [png, path]
     where = best_combination(res) or (cfg.terrains[0], (cfg.bodies or (MO.FIG10_BODIES[0],))[0])
     paths.append(fig12_video(models, *where, seconds=4.0 if profile == "full" else 1.0))
