@@ -123,11 +123,12 @@ def test_a_corrupt_manifest_or_a_missing_file_is_an_error_and_is_left_alone(tmp_
     ('[[group]]\nbodies = ["A"]\nseeds = [0]\ntag = "x"\n[group.train]\nseed = 2\n', "unknown train option 'seed'"),
     ('[[group]]\nbodies = ["A"]\nseeds = [0]\nmotion = "moonwalk"\n', "'motion' must be one of"),
     ('[[group]]\nbodies = ["A"]\nseeds = [0]\n', "appear twice"),
+    ('order = "random"\n', "'order' must be one of"),
 ])  # fmt: skip
 def test_bad_specs_name_the_key(tmp_path, capsys, extra, key):
     spec = tiny_spec(tmp_path)
     text = spec.read_text()
-    spec.write_text(extra + text if extra.startswith("colour") else text + extra)
+    spec.write_text(extra + text if extra.startswith(("colour", "order")) else text + extra)
     assert build(tmp_path, spec) == 2
     err = capsys.readouterr().err
     assert key in err and len(err.strip().splitlines()) == 1
@@ -156,6 +157,10 @@ def test_the_next_sets_specs_parse_into_the_jobs_their_issues_ask_for():
     arms = {(j.cnp, j.cnp_lambda) for j in abl.jobs}
     assert len(abl.jobs) == 24 and arms == {("none", 0.0), ("base/tpose", 0.0)}
     assert {j.motion for j in abl.jobs} <= motions and abl.jobs[0].samples == mot.jobs[0].samples
+    # seed order: every motion's first seed before any second one (a half-built set has every motion)
+    assert [j.seed for j in mot.jobs] == sorted(j.seed for j in mot.jobs)
+    assert [j.motion for j in mot.jobs[:8]] == ["walk", "walk_slow", "walk_fast", "run", "punch", "kick", "spin", "jump"]
+    assert [j.seed for j in abl.jobs] == sorted(j.seed for j in abl.jobs)
     ft = sets.load_spec("walk_fast_ft")  # Figs. 22-23: the fast walk with the walk as its CNP
     assert len(ft.jobs) == 4 and {(j.motion, j.body, j.cnp) for j in ft.jobs} == {("walk_fast", "A", "base/walk")}
 

@@ -55,7 +55,10 @@ MANIFEST = "manifest.json"
 SPLITS = ("train", "test")
 MAX_LOG_ROWS = 200  # rows of the thinned training log kept beside each policy
 TOP_KEYS = {"name", "description", "motion", "cnp", "cnp_lambda", "samples", "max_minutes", "train", "eval",
-            "flag_fall_rate", "group"}  # fmt: skip
+            "flag_fall_rate", "group", "order"}  # fmt: skip
+ORDERS = ("spec", "seed")
+"""the order jobs are built in: ``spec`` (the groups as written) or ``seed`` (every group's first
+seed, then every group's second, ...: a set interrupted half-way has every motion or body)"""
 GROUP_KEYS = {"split", "tag", "bodies", "terrains", "seeds", "motion", "cnp", "cnp_lambda", "samples",
               "max_minutes", "train"}  # fmt: skip
 EVAL_KEYS = {"rollouts": 256, "seconds": 10.0, "seed": 0}
@@ -285,6 +288,11 @@ def load_spec(name_or_path: str | Path) -> SetSpec:
                     jobs.append(Job(name="-".join(p for p in parts if p), split=split, motion=motion, body=str(b),
                                     terrain=str(t), seed=s, cnp=cnp, cnp_lambda=float(lam), samples=samples,
                                     max_minutes=None if mm is None else float(mm), train=train))  # fmt: skip
+    order = raw.get("order", "spec")
+    if order not in ORDERS:
+        raise SetError(f"{where}: 'order' must be one of {ORDERS}, got {order!r}")
+    if order == "seed":
+        jobs = sorted(jobs, key=lambda j: j.seed)  # stable: within one seed, the groups as written
     names = [j.name for j in jobs]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
