@@ -69,7 +69,7 @@ def test_the_terrain_model_reads_both_sets_with_12_conditions(tiny):
 
 def test_compare_end_to_end_summary_cache_and_figure(tiny, figdir, monkeypatch):
     root, spec, models = tiny
-    cfg = TE.TerrainConfig(rollouts=3, seconds=1.0, ddim_steps=4, terrains=("0.875,0.21,104", "1.3,0.14,105"),
+    cfg = TE.TerrainConfig(rollouts=3, seconds=0.5, ddim_steps=4, terrains=("0.875,0.21,104", "1.3,0.14,105"),
                            bodies=("A+D", "A+J"))  # fmt: skip
     logs = []
     res = TE.compare(models, cfg, cache=root / "cache", progress=False, log=logs.append, set_name=spec)
