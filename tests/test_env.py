@@ -361,3 +361,21 @@ def test_training_from_a_cnp_keeps_its_frame_and_from_scratch_uses_swing_twist(t
     told = ppo.train(EnvConfig(motion="walk", nthread=1, heading="swing_twist"), cfg, tmp_path / "told",
                      cnp="base/walk", progress=False)  # fmt: skip
     assert P.load(told).meta["heading"] == "swing_twist"
+
+
+def test_mujoco_warnings_are_counted_and_shown_once(capfd):
+    from pdlib.evaluation import evaluate as E
+    from pdlib.rl import policy as P
+    from pdlib.sim import mjwarn
+
+    pol = P.load(P.resolve("base/walk"))
+    pol.actor.set_theta(pol.theta + 0.5 * np.random.default_rng(0).standard_normal(pol.theta.shape).astype(np.float32))
+    before = sum(mjwarn.counts().values())
+    r = E.rollouts(pol, n=16, seconds=2.0, nthread=2)
+    assert r["fall_causes"].get("diverged", 0) > 0
+    after = mjwarn.counts()
+    assert sum(after.values()) > before  # every warning counted, from MuJoCo's own threads too
+    err = capfd.readouterr()
+    assert "WARNING: Nan" not in err.out  # MuJoCo's own one-line-per-step print is gone
+    assert err.err.count("MuJoCo warning:") <= len(after)  # each kind at most once
+    assert mjwarn.kind("Nan at DOF 3. Time = 0.1933.") == "Nan at DOF #. Time = #."

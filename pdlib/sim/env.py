@@ -52,6 +52,7 @@ import numpy as np
 
 from pdlib.body import character as C
 from pdlib.body import motion as M
+from pdlib.sim import mjwarn
 from pdlib.body import rotations as Rt
 from pdlib.body.rotations import hinges_to_quat, quat_to_mat
 from pdlib.body.terrain import Terrain
@@ -355,6 +356,7 @@ class ImitationEnv:
         import mujoco
         from mujoco import rollout
 
+        mjwarn.install()  # instability warnings counted and shown once, not one line per step
         if cfg.num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {cfg.num_envs}")
         if cfg.reward not in ("tracking", "amp"):
