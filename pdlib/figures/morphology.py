@@ -845,15 +845,15 @@ def make_fig17(profile: str) -> list[Path]:
 
 
 def measured_fig17() -> str:
-    """The gallery's line: each body's generated and default fall rates."""
+    """The gallery's line: each body's fall rate under every method."""
     from pdlib.config import figures_dir
 
     path = figures_dir() / FAILURE_REPORT
     if not path.is_file():
         raise FileNotFoundError(f"{path.name} is not there yet: pdlib reproduce --only fig17")
     rep = json.loads(path.read_text())
-    return "; ".join(f"{r['label']}: generated {r['generated']['fall_rate_pct']:.0f} %, default "
-                     f"{r['default']['fall_rate_pct']:.0f} %" for r in rep["table"])  # fmt: skip
+    return "falls: " + "; ".join(f"{r['label']}: " + ", ".join(f"{m} {r[m]['fall_rate_pct']:.0f} %" for m in FAILURE_METHODS
+                                                        if m in r) for r in rep["table"])  # fmt: skip
 
 
 def make_fig10(profile: str) -> list[Path]:
