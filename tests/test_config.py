@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import pytest
 
 from pdlib.config import atomic_path, get_profile

@@ -48,18 +48,29 @@ def make_tiny_set(root, test_built=("A+D",)):
     man = {"set": "tiny_morph", "jobs": {}, "builds": []}
     jobs = [(b, "train") for b in "ABCD"] + [(b, "test") for b in test_built]
     for body, split in jobs:
-        name = f"walk-{body}-s0"
-        actor = P.CompactActor(225, action_std=0.05)
-        actor.set_theta(base.theta + 0.002 * rng.standard_normal(base.theta.shape).astype(np.float32))
-        morph = dataclasses.asdict(C.get_morphology(body))
-        meta = {k: v for k, v in base.meta.items() if k not in ("format_version", "metrics")}
-        meta.update(name=name, morphology=morph, seed=0, set=dict(name="tiny_morph", job=name, split=split))
-        path = P.save(folder / f"{name}.policy", actor, meta)
-        man["jobs"][name] = dict(job=name, split=split, file=path.name, sha256=P.file_sha256(path), fall_rate=0.0,
-                                 condition=dict(motion="walk", body=body, morphology=morph,
-                                                terrain=dict(spatial_scale=1.0, depth=0.0, seed=0)))  # fmt: skip
+        theta = base.theta + 0.002 * rng.standard_normal(base.theta.shape).astype(np.float32)
+        write_set_policy(folder, man, f"walk-{body}-s0", theta, body=body, split=split)
     (folder / "manifest.json").write_text(json.dumps(man, indent=1))
     return spec
+
+
+FLAT = dict(spatial_scale=1.0, depth=0.0, seed=0)
+
+
+def write_set_policy(folder, man, name, theta, body="A", split="train", motion="walk", terrain=FLAT, seed=0):
+    """Save ``theta`` as the shipped walk's file under another name, body, motion and terrain into
+    a set folder, and add its entry (of the builder's form) to the manifest dict ``man``."""
+    base = P.load(P.resolve("base/walk"))
+    actor = P.CompactActor(225, action_std=0.05)
+    actor.set_theta(np.asarray(theta, np.float32))
+    morph = dataclasses.asdict(C.get_morphology(body))
+    meta = {k: v for k, v in base.meta.items() if k not in ("format_version", "metrics")}
+    meta.update(name=name, motion=motion, morphology=morph, seed=seed, set=dict(name=man["set"], job=name, split=split))
+    if terrain is not FLAT:
+        meta["terrain"] = terrain
+    path = P.save(folder / f"{name}.policy", actor, meta)
+    man["jobs"][name] = dict(job=name, split=split, file=path.name, sha256=P.file_sha256(path), fall_rate=0.0,
+                             condition=dict(motion=motion, body=body, morphology=morph, terrain=terrain))  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -8,17 +8,17 @@ offset (so the clusters separate) and small per-seed noise, saved as policy file
 a manifest of the builder's form.
 """
 
-import dataclasses
 import json
 
 import numpy as np
 import pytest
 import torch
 
-from pdlib.body import character as C
 from pdlib.figures import interpolation as IP
 from pdlib.figures import motion_model as MM
 from pdlib.rl import policy as P
+
+from test_morphology_figures import write_set_policy
 
 torch.set_num_threads(1)
 
@@ -36,21 +36,12 @@ def make_tiny_motion_set(root):
     folder.mkdir()
     base = P.load(P.resolve("base/walk"))
     rng = np.random.default_rng(0)
-    morph = dataclasses.asdict(C.get_morphology("A"))
     man = {"set": "tiny_motions", "jobs": {}, "builds": []}
-    for k, motion in enumerate(MOTIONS):
+    for motion in MOTIONS:
         offset = 0.01 * rng.standard_normal(base.theta.shape).astype(np.float32)
         for seed in (0, 1):
-            name = f"{motion}-A-s{seed}"
-            actor = P.CompactActor(225, action_std=0.05)
-            actor.set_theta(base.theta + offset + 0.001 * rng.standard_normal(base.theta.shape).astype(np.float32))
-            meta = {x: v for x, v in base.meta.items() if x not in ("format_version", "metrics")}
-            meta.update(name=name, motion=motion, morphology=morph, seed=seed,
-                        set=dict(name="tiny_motions", job=name, split="train"))  # fmt: skip
-            path = P.save(folder / f"{name}.policy", actor, meta)
-            man["jobs"][name] = dict(job=name, split="train", file=path.name, sha256=P.file_sha256(path), fall_rate=0.0,
-                                     condition=dict(motion=motion, body="A", morphology=morph,
-                                                    terrain=dict(spatial_scale=1.0, depth=0.0, seed=0)))  # fmt: skip
+            theta = base.theta + offset + 0.001 * rng.standard_normal(base.theta.shape).astype(np.float32)
+            write_set_policy(folder, man, f"{motion}-A-s{seed}", theta, motion=motion, seed=seed)
     (folder / "manifest.json").write_text(json.dumps(man, indent=1))
     return spec
 

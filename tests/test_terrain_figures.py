@@ -14,11 +14,10 @@ import numpy as np
 import pytest
 import torch
 
-from pdlib.body import character as C
 from pdlib.figures import terrain as TE
 from pdlib.rl import policy as P
 
-from test_morphology_figures import make_tiny_set
+from test_morphology_figures import make_tiny_set, write_set_policy
 
 torch.set_num_threads(1)
 
@@ -29,17 +28,10 @@ def make_tiny_terrain_set(root):
     folder.mkdir()
     base = P.load(P.resolve("base/walk"))
     rng = np.random.default_rng(1)
-    morph = dataclasses.asdict(C.get_morphology("A"))
     man = {"set": "tiny_terrain", "jobs": {}, "builds": []}
     for k, terr in enumerate((dict(spatial_scale=0.5, depth=0.1, seed=1), dict(spatial_scale=1.2, depth=0.25, seed=2))):
-        name = f"walk-A-t{k}-s0"
-        actor = P.CompactActor(225, action_std=0.05)
-        actor.set_theta(base.theta + 0.002 * rng.standard_normal(base.theta.shape).astype(np.float32))
-        meta = {k2: v for k2, v in base.meta.items() if k2 not in ("format_version", "metrics")}
-        meta.update(name=name, morphology=morph, terrain=terr, seed=0, set=dict(name="tiny_terrain", job=name, split="train"))
-        path = P.save(folder / f"{name}.policy", actor, meta)
-        man["jobs"][name] = dict(job=name, split="train", file=path.name, sha256=P.file_sha256(path), fall_rate=0.0,
-                                 condition=dict(motion="walk", body="A", morphology=morph, terrain=terr))  # fmt: skip
+        theta = base.theta + 0.002 * rng.standard_normal(base.theta.shape).astype(np.float32)
+        write_set_policy(folder, man, f"walk-A-t{k}-s0", theta, terrain=terr)
     (folder / "manifest.json").write_text(json.dumps(man, indent=1))
     return folder
 

@@ -180,8 +180,8 @@ def model_checksum(pd) -> str:
 
 
 @dataclass
-class CompareConfig:
-    """How :func:`compare_methods` measures each (test body, method)."""
+class RolloutSettings:
+    """The settings every method-against-method comparison shares (Figs. 11, 12, 17)."""
 
     rollouts: int = 200
     """seeded rollouts per body and method (paper Fig. 11: 200 replays)"""
@@ -193,6 +193,12 @@ class CompareConfig:
     """DDIM seed of the generated policy"""
     ddim_steps: int = 50
     """DDIM steps of the generated policy"""
+
+
+@dataclass
+class CompareConfig(RolloutSettings):
+    """How :func:`compare_methods` measures each (test body, method)."""
+
     fmd_stride: int = 1
     """frames between the windows of one rollout's FMD (1: every window; 2 halves the FMD time)"""
     bodies: tuple | None = None

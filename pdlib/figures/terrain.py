@@ -52,19 +52,11 @@ had (1-12)"""
 
 
 @dataclass
-class TerrainConfig:
+class TerrainConfig(MO.RolloutSettings):
     """How :func:`compare` measures each (terrain, body, method)."""
 
     rollouts: int = 64
     """seeded rollouts per combination and method (as Figs. 22-23)"""
-    seconds: float = 10.0
-    """length of a rollout, seconds"""
-    seed: int = 0
-    """seed of the rollouts (start frames and noise); the same for every method"""
-    sample_seed: int = 0
-    """DDIM seed of the generated policies"""
-    ddim_steps: int = 50
-    """DDIM steps of the generated policies"""
     terrains: tuple = TEST_TERRAINS
     """the test terrains, ``"SCALE,DEPTH,SEED"``"""
     bodies: tuple | None = None
