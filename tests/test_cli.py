@@ -90,7 +90,11 @@ def test_reproduce_quick_makes_every_registered_figure_and_the_gallery(figdir):
 
     made = reproduce.run("quick")
     names = {p.name for p in made}
-    for key in reproduce.FIGURES:
+    for key, f in reproduce.FIGURES.items():
+        why = f.missing("quick")  # a figure whose set is not built yet is skipped, and says which set
+        if why:
+            assert "pdlib set build" in why and not any(reproduce._belongs(key, n) for n in names)
+            continue
         assert any(reproduce._belongs(key, n) for n in names), f"{key} made no file"
     gallery = (figdir / "README.md").read_text()
     assert all(f"--only {key}`" in gallery for key in reproduce.FIGURES)

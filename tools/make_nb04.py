@@ -310,15 +310,14 @@ height seeds) x the test bodies; beside the paper's two methods, the body-only m
 the same terrain, which shows what the terrain policies add.
 """)
 code(r"""
-from pdlib.figures import pca_figures, terrain
-
-if pca_figures.set_built(terrain.TERRAIN_SET):
-    paths12 = terrain.make_fig12(PROFILE)
+WAITS = reproduce.FIGURES["fig12"].missing(PROFILE)  # None once the set is built (quick: one terrain policy)
+if WAITS is None:
+    paths12 = reproduce.make("fig12", PROFILE)
     display(Image(filename=str(paths12[0])))
+    print(json.loads(paths12[1].read_text())["summary"])
     render.show_video(render.read_video(paths12[2]), fps=30, title="flat-trained RL | generated, on rough ground")
 else:
-    print(f"{terrain.TERRAIN_SET} is not built yet: pdlib set build {terrain.TERRAIN_SET} --workers 2 "
-          "(12 jobs of about 13 min of a core); then rerun this cell")
+    print(f"not yet: {WAITS} (12 jobs of about 13 min of a core); then rerun this cell")
 """)
 md(r"""
 ## Summary

@@ -170,7 +170,9 @@ done = [j for j in spec.jobs if j.name in man["jobs"]]
 per_motion = Counter(j.motion for j in done)
 print(f"motions: {len(done)} of {len(spec.jobs)} policies built (pdlib set build motions --workers 2):",
       dict(per_motion))
-READY = len(done) == len(spec.jobs) if PROFILE == "full" else all(per_motion[m] >= 2 for m in ("walk", "walk_fast"))
+WAITS = reproduce.FIGURES["fig13_16"].missing(PROFILE)  # None when ready (full: all 40; quick: 2 walks, 2 fast walks)
+READY = WAITS is None
+print("ready" if READY else f"not yet: {WAITS}")
 """)
 md(r"""
 When it is ready: the model, both kinds of path for each pair (each point 64 rollouts of 10 s in
@@ -180,7 +182,7 @@ set's 2-D PCA with their length over chord (Fig. 16), and the character at five 
 """)
 code(r"""
 if READY:
-    paths_m = MM.make_fig13_16(PROFILE)
+    paths_m = reproduce.make("fig13_16", PROFILE)
     display(Image(filename=str(paths_m[0])))
     display(Image(filename=str(paths_m[1])))
     rep_m = json.loads(paths_m[2].read_text())

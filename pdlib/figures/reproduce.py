@@ -321,6 +321,42 @@ class Figure:
     """what differs from the paper, and why"""
     measured: Callable[[], str] | None = None
     """a line of numbers read from the shipped files when the gallery is written"""
+    waits_for: Callable[[str], str | None] | None = None
+    """``(profile) -> None`` when the data it needs are there, else why not and the command that
+    makes them (a set not built yet): ``pdlib reproduce`` then skips it and says so"""
+
+    def missing(self, profile: str) -> str | None:
+        return self.waits_for(profile) if self.waits_for is not None else None
+
+
+def _set_jobs_built(set_name: str) -> tuple[int, int, dict]:
+    """(jobs built, jobs in the spec, {motion: built}) of a shipped set."""
+    from collections import Counter
+
+    from pdlib.policyset.builder import load_spec, read_manifest
+
+    spec = load_spec(set_name)
+    folder = spec.default_out()
+    man = read_manifest(folder, spec) if (folder / "manifest.json").is_file() else {"jobs": {}}
+    done = [j for j in spec.jobs if j.name in man["jobs"]]
+    return len(done), len(spec.jobs), dict(Counter(j.motion for j in done))
+
+
+def waits_for_set(set_name: str, quick_needs: dict | int = 1):
+    """A :attr:`Figure.waits_for` for a figure made from ``set_name``: the full profile needs every
+    job of the set; the quick one ``quick_needs`` jobs (a number) or that many per motion (a dict)."""
+
+    def check(profile: str) -> str | None:
+        done, total, per_motion = _set_jobs_built(set_name)
+        if profile == "full":
+            ok = done == total
+        elif isinstance(quick_needs, dict):
+            ok = all(per_motion.get(m, 0) >= k for m, k in quick_needs.items())
+        else:
+            ok = done >= quick_needs
+        return None if ok else f"the set {set_name} has {done} of {total} policies built (pdlib set build {set_name})"
+
+    return check
 
 
 FIGURES: dict[str, Figure] = {
@@ -362,6 +398,17 @@ FIGURES: dict[str, Figure] = {
                     "body", "walk instead of dance; five bodies outside the presets' hull, each with the naive, nearest-"
                     "body and linear baselines and its distance from the training bodies",
                     measured=lambda: _morphology().measured_fig17()),
+    "fig12": Figure(lambda p: _terrain().make_fig12(p), "Fig. 12", "with 12 terrain policies added to the set, "
+                    "generated policies for unseen bodies on unseen terrains fall less often than the bodies' RL policies "
+                    "trained on flat ground (paper: in 63.73 % of combinations, by 9.24 points)",
+                    "walk instead of Military; 6 unseen terrains x 18 test bodies; the body-only model and a linear "
+                    "regression beside", measured=lambda: _terrain().measured_fig12(),
+                    waits_for=waits_for_set("walk_terrain")),
+    "fig13_16": Figure(lambda p: _motion_model().make_fig13_16(p), "Figs. 13-16", "a model conditioned on 12 principal "
+                       "components generates policies between neighbouring motion clusters, where direct interpolation "
+                       "breaks; its path through PCA space bends", "eight DeepMimic motion types x 5 seeds; falls, speed, "
+                       "cadence and DTW against s instead of pictures", measured=lambda: _motion_model().measured_fig13_16(),
+                       waits_for=waits_for_set("motions", {"walk": 2, "walk_fast": 2})),
     "fig22_23": Figure(lambda p: _interpolation().make_fig22_23(p), "Figs. 22-23", "when the fast walk is fine-tuned "
                        "with the walk as its CNP, direct interpolation between the two works at every s",
                        "fall rate, speed, cadence and DTW against s instead of pictures; a walk trained apart from "
@@ -394,11 +441,26 @@ def _interpolation():
     return interpolation
 
 
+def _terrain():
+    from pdlib.figures import terrain
+
+    return terrain
+
+
+def _motion_model():
+    from pdlib.figures import motion_model
+
+    return motion_model
+
+
 def make(name: str, profile: str | None = None) -> list[Path]:
     """Make one registered figure (what notebooks call); returns the paths written."""
     if name not in FIGURES:
         raise ValueError(f"unknown figure {name!r}: choose from {list(FIGURES)}")
     with profile_scope(get_profile(profile)) as p:  # figures_dir(): quick output apart from figures/
+        why = FIGURES[name].missing(p)
+        if why:
+            raise FileNotFoundError(f"{name} cannot be made yet: {why}")
         return FIGURES[name].make(p)
 
 
@@ -433,11 +495,13 @@ def write_gallery(made: dict[str, list[Path]] | None = None) -> Path:
 _PREFIX = {"fig02": "fig02_", "fig09": "fig09_", "clip_videos": "clip_", "fig06": "fig06_", "fig07": "fig07_",
            "policy_videos": "walk_policies_", "training_curves": "walk_quality", "hard_motion_curves": "dance_cartwheel",
            "hard_motion_videos": "policy_", "fig04": "fig04_", "fig03": "fig03_", "fig05": "fig05_",
-           "cnp_distance": "cnp_distance", "fig10": "fig10_", "fig11": "fig11_"}  # fmt: skip
+           "cnp_distance": "cnp_distance", "fig10": "fig10_", "fig11": "fig11_", "fig12": "fig12_", "fig17": "fig17_",
+           "fig13_16": ("fig13_14", "fig14_", "fig16_"), "fig22_23": "fig22_23"}  # fmt: skip
 
 
 def _belongs(name: str, filename: str) -> bool:
-    return filename.startswith(_PREFIX.get(name, name))
+    prefix = _PREFIX.get(name, name)
+    return filename.startswith(prefix if isinstance(prefix, tuple) else (prefix,))
 
 
 def run(profile: str | None = None, only: list[str] | None = None) -> list[Path]:
@@ -457,6 +521,10 @@ def _run(profile: str, names: list[str], only) -> list[Path]:
     t_all = time.perf_counter()
     for n in names:
         t0 = time.perf_counter()
+        why = FIGURES[n].missing(profile)
+        if why:
+            print(f"[{profile}] {n}: skipped: {why}", flush=True)
+            continue
         paths = FIGURES[n].make(profile)
         for p in paths:
             print(f"[{profile}] {n}: wrote {p} ({time.perf_counter() - t0:.1f} s)", flush=True)
