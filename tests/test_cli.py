@@ -1,6 +1,8 @@
 import subprocess
 import sys
 
+import pytest
+
 from pdlib import cli
 
 
@@ -108,3 +110,23 @@ def test_eval_on_rough_ground(capsys):
                      "--no-motion-metrics", "--json"]) == 0  # fmt: skip
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["rollouts"] == 2 and 0.0 <= out["fall_rate"] <= 1.0
+
+
+def test_a_figure_waits_for_its_set_and_says_how_to_build_it(monkeypatch, capsys, figdir):
+    from pdlib.figures import reproduce
+
+    built = {"n": (3, 40, {"walk": 2, "walk_fast": 1})}
+    monkeypatch.setattr(reproduce, "_set_jobs_built", lambda name: built["n"])
+    check = reproduce.waits_for_set("motions", {"walk": 2, "walk_fast": 2})
+    assert "3 of 40" in check("quick") and "pdlib set build motions" in check("full")
+    built["n"] = (4, 40, {"walk": 2, "walk_fast": 2})
+    assert check("quick") is None and check("full") is not None  # the full profile needs the whole set
+    built["n"] = (40, 40, {})
+    assert check("full") is None and reproduce.waits_for_set("x", 41)("quick") is not None
+    fig = reproduce.Figure(lambda p: pytest.fail("made although its set is missing"), "Fig. X", "claim",
+                           waits_for=lambda p: "the set x has 0 of 2 policies built (pdlib set build x)")  # fmt: skip
+    monkeypatch.setitem(reproduce.FIGURES, "figx", fig)
+    assert reproduce.run("quick", ["figx"]) == []
+    assert "figx: skipped: the set x has 0 of 2" in capsys.readouterr().out
+    with pytest.raises(FileNotFoundError, match="figx cannot be made yet: .*pdlib set build x"):
+        reproduce.make("figx", "quick")
