@@ -340,8 +340,13 @@ md(r"""
   policies fall. The printout in §3 shows this run's numbers.
 * The memorisation check: the full model's samples lie 0.65 of the training policies' spacing from
   the nearest training policy (between them, not copies); the quick model's, 0.60.
+* Where it fails (§9, session 11, 100 rollouts of 10 s each): no method walks on a body whose
+  thighs are much shorter than its shins (99-100 % falls). On the other four bodies outside the
+  hull the generated policy falls in 0-24 %, about as often as the nearest body's, while the
+  linear regression, which matches the model inside the hull, extrapolates and falls in 37-100 %.
+  §9's printout is this run's numbers.
 * The terrain sliders run the body's policy on rough ground; a model that knows terrains needs the
-  `walk_terrain` set (paper §5.2, Fig. 12), not built yet.
+  `walk_terrain` set (paper §5.2, Fig. 12); §10 makes Fig. 12 once it is built.
 * Memorisation and ONNX export work on generated policies like on trained ones.
 
 ## Exercises
