@@ -472,6 +472,10 @@ def _cmd_set(args: argparse.Namespace) -> int:
         elif "samples" in r:
             extra = f"{r['samples'] / 1e6:.2f}M samples, {r['train_wall_s'] / 60:.1f} min so far"
         print(f"  {r['job']:<22} {r['split']:<5} {r['state']:<8} {extra}")
+    left = sets.time_left(rows, workers=2)
+    if left is not None and left["jobs_left"] > 0:
+        print(f"about {left['minutes']:.0f} min left with 2 workers ({2 * left['minutes']:.0f} with 1): "
+              f"{left['jobs_left']:.1f} jobs of a median {left['median_job_minutes']:.1f} min")  # fmt: skip
     return 0
 
 

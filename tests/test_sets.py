@@ -212,3 +212,13 @@ def test_load_gives_the_files_weights_and_their_bodies(tmp_path):
         policyset.load(out, split=None)
     with pytest.raises(FileNotFoundError, match="no set"):
         policyset.load("no_such_set")
+
+
+def test_time_left_is_the_median_job_times_the_jobs_left_over_the_workers():
+    rows = [dict(state="done", job_wall_s=600.0, budget=100), dict(state="done", job_wall_s=1200.0, budget=100),
+            dict(state="done", job_wall_s=900.0, budget=100), dict(state="running", samples=25, budget=100),
+            dict(state="started", samples=50, budget=100), dict(state="todo", budget=100)]  # fmt: skip
+    t = sets.time_left(rows, workers=2)
+    assert t["median_job_minutes"] == 15.0 and t["jobs_left"] == pytest.approx(0.75 + 0.5 + 1.0)
+    assert t["minutes"] == pytest.approx(2.25 * 15.0 / 2)
+    assert sets.time_left([dict(state="todo", budget=1)]) is None  # nothing finished: no estimate

@@ -500,16 +500,37 @@ def status(spec: SetSpec, out: str | Path | None = None, runs: str | Path | None
             state = "started"
         else:
             state = "todo"
-        row = dict(job=j.name, split=j.split, state=state)
+        row = dict(job=j.name, split=j.split, state=state, budget=j.samples)
         if e is not None:
             row.update({k: e.get(k) for k in ("fall_rate", "tracking_error", "dtw_median", "fmd", "samples",
-                                              "train_wall_s", "flagged")})  # fmt: skip
+                                              "train_wall_s", "job_wall_s", "flagged")})  # fmt: skip
         elif state in ("running", "started") and (run_dir / "log.csv").exists():
             with contextlib.suppress(Exception):
                 last = (run_dir / "log.csv").read_text().strip().splitlines()[-1].split(",")
                 row.update(samples=int(last[1]), train_wall_s=float(last[2]))
         rows.append(row)
     return rows
+
+
+def time_left(rows: list[dict], workers: int = 2) -> dict | None:
+    """An estimate of the build's remaining wall time from :func:`status` rows: the median job's
+    wall time (training and evaluation) of the finished jobs, times the jobs left (a started or
+    running job counts by the share of its samples budget still to go), over ``workers``. None
+    before any job has finished. ``{"minutes", "median_job_minutes", "jobs_left", "workers"}``."""
+    import statistics
+
+    walls = [r.get("job_wall_s") or r.get("train_wall_s") for r in rows if r["state"] == "done"]
+    walls = [w for w in walls if w]
+    if not walls:
+        return None
+    left = 0.0
+    for r in rows:
+        if r["state"] == "todo":
+            left += 1.0
+        elif r["state"] in ("running", "started"):
+            left += max(0.0, 1.0 - r.get("samples", 0) / r["budget"]) if r.get("budget") else 1.0
+    med = statistics.median(walls) / 60.0
+    return dict(minutes=left * med / max(1, workers), median_job_minutes=med, jobs_left=left, workers=workers)
 
 
 def build(spec: SetSpec, workers: int = 1, ray: bool = False, ray_address: str | None = None,
