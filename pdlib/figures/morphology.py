@@ -749,10 +749,9 @@ def fig17(result: dict, name: str = "fig17_failure_cases"):
     import matplotlib.pyplot as plt
 
     from pdlib.figures import plots
-    from pdlib.figures.reproduce import morphology_panels
 
     rows = failure_table(result)
-    pics = morphology_panels({r["label"]: r["body"] for r in rows}, height=300, width=160)
+    pics = plots.morphology_panels({r["label"]: r["body"] for r in rows}, height=300, width=160)
     fig, axes = plt.subplots(2, len(rows), figsize=(2.3 * len(rows), 6.0), squeeze=False,
                              gridspec_kw=dict(height_ratios=[1.3, 1]))  # fmt: skip
     colours = dict(generated="tab:blue", default="tab:red", nearest="tab:green", linear="tab:purple")

@@ -162,3 +162,22 @@ def quality_curve(rows_by_run: dict, title: str = "walk from the T-pose CNP", ta
     fig.subplots_adjust(bottom=(0.6 + 0.2 * legend_rows) / height, top=1 - 0.45 / height, wspace=0.25)
     fig.suptitle(title)
     return fig
+
+
+def morphology_panels(morphs: dict, height: int = 420, width: int = 220, azimuth: float = 150.0) -> dict:
+    """``{key: image (H, W, 3)}``: each character in its zero pose, same camera, same scale."""
+    import mujoco
+
+    from pdlib.body import character
+    from pdlib.sim import render
+
+    out = {}
+    for key, morph in morphs.items():
+        model = character.load_model(morph)
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        r = render.make_renderer(model, height, width)
+        cam = render.free_camera(lookat=(0.0, 0.0, 1.0), distance=3.6, azimuth=azimuth, elevation=-4.0)
+        out[key] = r.render(data, cam)
+        r.close()
+    return out
