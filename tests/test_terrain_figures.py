@@ -98,6 +98,7 @@ def test_compare_end_to_end_summary_cache_and_figure(tiny, figdir, monkeypatch):
 
     with monkeypatch.context() as mp:
         mp.setattr(E, "rollouts", lambda *a, **k: pytest.fail("the cached entry was not used"))
+        mp.setattr(TE, "method_policy", lambda *a, **k: pytest.fail("a cached entry's policy was made again"))
         again = TE.compare(models, cfg, cache=root / "cache", progress=False, log=None, set_name=spec)
         assert again["results"] == res["results"]
         with pytest.raises(pytest.fail.Exception):

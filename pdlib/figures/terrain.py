@@ -149,6 +149,18 @@ def method_policy(method: str, tb, terrain: str, models: dict, cfg: TerrainConfi
     return pol, {}, MO.model_checksum(pd)  # the policy's own metadata holds the terrain
 
 
+def _made_by(method: str, tb, models: dict, cnp: str):
+    """What a method's policy for ``tb`` is made from (the cache key's part): the model's checksum,
+    the RL file's SHA-256 (None while it is not built) or the naive policy's."""
+    from pdlib.rl import policy as P
+
+    if method == "rl":
+        return tb.sha256 if tb.file is not None else None
+    if method == "default":
+        return P.file_sha256(P.resolve(cnp))
+    return MO.model_checksum(models["morph" if method == "morph_only" else "terrain"])
+
+
 def compare(models: dict, cfg: TerrainConfig | None = None, cache=None, progress: bool = True, log=print,
             set_name=MO.SET) -> dict:
     """Every method on every (terrain, test body): per-rollout falls and seconds survived.
@@ -179,17 +191,20 @@ def compare(models: dict, cfg: TerrainConfig | None = None, cache=None, progress
     bar = tqdm(combos, desc="fig12", unit="policy", disable=not progress)
     for terrain, body, method in bar:
         bar.set_postfix_str(f"{terrain} {body} {method}")
-        try:
-            pol, over, made_by = method_policy(method, tbs[body], terrain, models, cfg, cnp, set_name)
-        except MO.MissingPolicy as e:
-            out["skipped"].append(dict(terrain=terrain, body=body, method=method, reason=str(e)))
-            continue
+        made_by = _made_by(method, tbs[body], models, cnp)
+        if method == "rl" and made_by is None:
+            try:
+                method_policy(method, tbs[body], terrain, models, cfg, cnp, set_name)
+            except MO.MissingPolicy as e:  # the one message that says what to build
+                out["skipped"].append(dict(terrain=terrain, body=body, method=method, reason=str(e)))
+                continue
         entry = None
         if cache is not None:
             entry = Path(cache) / f"{body}_{method}_{terrain.replace(',', '_')}_{_entry_key(method, body, terrain, cfg, made_by)}.json"
-            if entry.is_file():
+            if entry.is_file():  # read back without sampling or loading the policy
                 out["results"][terrain][body][method] = json.loads(entry.read_text())
                 continue
+        pol, over, _ = method_policy(method, tbs[body], terrain, models, cfg, cnp, set_name)
         res = E.rollouts(pol, n=cfg.rollouts, seconds=cfg.seconds, seed=cfg.seed, **over)
         r = dict(fall=[int(f) for f in res["fell"]], seconds=MO._plain(res["seconds"]), fall_rate=float(res["fall_rate"]),
                  tracking_error=float(res["mean_tracking_error"]), wall_s=round(float(res["wall_s"]), 2),
