@@ -123,6 +123,10 @@ def _entry_key(method: str, body: str, terrain: str, cfg: TerrainConfig, made_by
     return hashlib.sha256(json.dumps(e, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def _missing_rl(tb, set_name) -> str:
+    return f"the RL test policy {tb.job} for {tb.body} is not built yet (pdlib set build {set_name}): method 'rl' skipped for {tb.body}"
+
+
 def method_policy(method: str, tb, terrain: str, models: dict, cfg: TerrainConfig, cnp: str, set_name=MO.SET):
     """``(policy, env_overrides, made_by)`` of ``method`` for test body ``tb`` on ``terrain``;
     :class:`pdlib.figures.morphology.MissingPolicy` while the RL test policy is not built."""
@@ -131,8 +135,7 @@ def method_policy(method: str, tb, terrain: str, models: dict, cfg: TerrainConfi
 
     if method == "rl":
         if tb.file is None:
-            raise MO.MissingPolicy(f"the RL test policy {tb.job} for {tb.body} is not built yet (pdlib set build "
-                                   f"{set_name}): method 'rl' skipped for {tb.body}")  # fmt: skip
+            raise MO.MissingPolicy(_missing_rl(tb, set_name))
         return P.load(tb.file), {"terrain": terrain}, tb.sha256
     if method == "default":
         return P.load(P.resolve(cnp)), {"morph": tb.body, "terrain": terrain}, P.file_sha256(P.resolve(cnp))
@@ -193,11 +196,8 @@ def compare(models: dict, cfg: TerrainConfig | None = None, cache=None, progress
         bar.set_postfix_str(f"{terrain} {body} {method}")
         made_by = _made_by(method, tbs[body], models, cnp)
         if method == "rl" and made_by is None:
-            try:
-                method_policy(method, tbs[body], terrain, models, cfg, cnp, set_name)
-            except MO.MissingPolicy as e:  # the one message that says what to build
-                out["skipped"].append(dict(terrain=terrain, body=body, method=method, reason=str(e)))
-                continue
+            out["skipped"].append(dict(terrain=terrain, body=body, method=method, reason=_missing_rl(tbs[body], set_name)))
+            continue
         entry = None
         if cache is not None:
             entry = Path(cache) / f"{body}_{method}_{terrain.replace(',', '_')}_{_entry_key(method, body, terrain, cfg, made_by)}.json"
