@@ -124,7 +124,8 @@ def _entry_key(method: str, body: str, terrain: str, cfg: TerrainConfig, made_by
 
 
 def _missing_rl(tb, set_name) -> str:
-    return f"the RL test policy {tb.job} for {tb.body} is not built yet (pdlib set build {set_name}): method 'rl' skipped for {tb.body}"
+    return (f"the RL test policy {tb.job} for {tb.body} is not built yet (pdlib set build {set_name}): method 'rl' "
+            f"skipped for {tb.body}")  # fmt: skip
 
 
 def method_policy(method: str, tb, terrain: str, models: dict, cfg: TerrainConfig, cnp: str, set_name=MO.SET):
