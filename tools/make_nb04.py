@@ -326,8 +326,10 @@ md(r"""
   conditioned on the 10 body scalars, 10 % held out. Any body (a preset blend, parameter values,
   the sliders) becomes a runnable policy file in well under a second of sampling.
 * Fig. 11 compares five methods with the same seeds and the same scoring, and the target check is
-  computed from them; the RL test policies are being built (`pdlib set build walk_morph`), and
-  the check says NOT CHECKED for the bodies without one. §5's printout is this run's numbers.
+  computed from them. Measured in session 11 (full profile, 18 test bodies x 200 rollouts): median
+  falls generated 1.0 %, RL test policies 3.8 %, naive 9.5 %, nearest body 7.5 %, linear 1.0 %:
+  the target is met (within 5 points of RL, and below naive wherever naive falls in more than
+  20 %), by the model and by the linear regression. §5's printout is this run's numbers.
 * **The full model is a regression (session 10, `python tools/dm_normalization.py`,
   docs/diffusion-notes.md).** Trained on the complete train split under the paper's
   normalisation, its validation error equals that of the training mean, and its sample does not
