@@ -194,6 +194,14 @@ class RolloutSettings:
     ddim_steps: int = 50
     """DDIM steps of the generated policy"""
 
+    def _check(self, methods, known) -> None:
+        """ValueError for a method not in ``known``, fewer than 1 rollout or a length <= 0."""
+        bad = [m for m in methods if m not in known]
+        if bad:
+            raise ValueError(f"unknown methods {bad}: choose from {known}")
+        if self.rollouts < 1 or not self.seconds > 0:
+            raise ValueError(f"rollouts >= 1 and seconds > 0, got {self.rollouts}, {self.seconds}")
+
 
 @dataclass
 class CompareConfig(RolloutSettings):
@@ -216,12 +224,9 @@ class CompareConfig(RolloutSettings):
         return cls(**base)
 
     def __post_init__(self):
-        bad = [m for m in self.methods if m not in METHODS]
-        if bad:
-            raise ValueError(f"unknown methods {bad}: choose from {METHODS}")
-        if self.rollouts < 1 or not self.seconds > 0 or self.fmd_stride < 1:
-            raise ValueError(f"rollouts >= 1, seconds > 0 and fmd_stride >= 1, got {self.rollouts}, {self.seconds}, "
-                             f"{self.fmd_stride}")  # fmt: skip
+        self._check(self.methods, METHODS)
+        if self.fmd_stride < 1:
+            raise ValueError(f"fmd_stride >= 1, got {self.fmd_stride}")
         if self.bodies is not None:
             self.bodies = tuple(self.bodies)
         self.methods = tuple(self.methods)

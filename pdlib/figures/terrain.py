@@ -76,13 +76,9 @@ class TerrainConfig(MO.RolloutSettings):
     def __post_init__(self):
         from pdlib.body.terrain import Terrain
 
-        bad = [m for m in self.methods if m not in METHODS]
-        if bad:
-            raise ValueError(f"unknown methods {bad}: choose from {METHODS}")
+        self._check(self.methods, METHODS)
         if "generated" not in self.methods:
             raise ValueError("methods must include 'generated' (the model the figure is about)")
-        if self.rollouts < 1 or not self.seconds > 0:
-            raise ValueError(f"rollouts >= 1 and seconds > 0, got {self.rollouts}, {self.seconds}")
         self.terrains = tuple(str(t) for t in self.terrains)
         for t in self.terrains:
             if Terrain.parse(t).is_flat:
