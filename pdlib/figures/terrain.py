@@ -290,8 +290,10 @@ def fig12(result: dict, name: str = "fig12_terrain_morphology"):
     grids = {m: rate_grid(result, m) for m in methods}
     _, bodies, terrains = grids["generated"]
     panels = methods + (["rl - generated"] if "rl" in methods else [])
-    fig, axes = plt.subplots(1, len(panels), figsize=(1.0 + 0.55 * len(terrains) * len(panels) + 0.6 * len(panels),
-                                                      1.2 + 0.28 * len(bodies)), squeeze=False)  # fmt: skip
+    import textwrap
+
+    fig, axes = plt.subplots(1, len(panels), figsize=(len(panels) * max(2.6, 0.55 * len(terrains) + 1.0),
+                                                      2.4 + 0.28 * len(bodies)), squeeze=False)  # fmt: skip
     labels = {"generated": "generated (body + terrain model)", "rl": "RL test policy (flat ground)",
               "morph_only": "generated (body-only model)", "linear": "linear regression (12 scalars)",
               "default": "base/walk as is"}  # fmt: skip
@@ -301,12 +303,12 @@ def fig12(result: dict, name: str = "fig12_terrain_morphology"):
             g = grids["rl"][0] - grids["generated"][0]
             lim = max(10.0, float(np.nanmax(np.abs(g))) if np.isfinite(g).any() else 10.0)
             im = ax.imshow(g, cmap="RdYlGn", vmin=-lim, vmax=lim, aspect="auto")
-            ax.set_title("improvement\n(RL - generated, points)", fontsize=9)
+            ax.set_title("improvement\n(RL - generated, points)", fontsize=8)
             fmt = "{:+.0f}"
         else:
             g = grids[p][0]
             im = ax.imshow(g, cmap="Reds", vmin=0, vmax=100, aspect="auto")
-            ax.set_title(labels[p] + "\nfall rate (%)", fontsize=9)
+            ax.set_title("\n".join(textwrap.wrap(labels[p], 24)) + "\nfall rate (%)", fontsize=8)
             fmt = "{:.0f}"
         for i in range(g.shape[0]):
             for j in range(g.shape[1]):
@@ -314,11 +316,14 @@ def fig12(result: dict, name: str = "fig12_terrain_morphology"):
                     ax.text(j, i, fmt.format(g[i, j]), ha="center", va="center", fontsize=6)
         ax.set_xticks(range(len(terrains)), tlabels, fontsize=6)
         ax.set_yticks(range(len(bodies)), bodies if ax is axes[0, 0] else [""] * len(bodies), fontsize=7)
-        ax.set_xlabel("terrain: scale (m) / depth", fontsize=7)
+        if ax is axes[0, 0]:
+            ax.set_xlabel("terrain: scale (m) / depth", fontsize=7)
         fig.colorbar(im, ax=ax, shrink=0.6)
     s = result["settings"]
-    fig.suptitle(f"Bodies never trained on, on terrains never trained on ({s['rollouts']} rollouts of {s['seconds']:g} s "
-                 f"each; cf. paper Fig. 12)\n" + format_summary(summary(result)), fontsize=8)  # fmt: skip
+    head = (f"Bodies never trained on, on terrains never trained on ({s['rollouts']} rollouts of {s['seconds']:g} s "
+            f"each; cf. paper Fig. 12)")  # fmt: skip
+    width = int(12 * fig.get_figwidth())
+    fig.suptitle("\n".join([head] + textwrap.wrap(format_summary(summary(result)), width)), fontsize=8)
     fig.tight_layout()
     return fig, plots.save_figure(fig, name)
 
