@@ -39,13 +39,9 @@ seeds = [0]
 
 def make_tiny_set(root, test_built=("A+D",)):
     """A spec file and its folder: train policies for A-D, test policies for ``test_built``."""
-    spec = root / "tiny_morph.toml"
-    spec.write_text(SPEC)
-    folder = root / "tiny_morph"
-    folder.mkdir()
+    spec, folder, man = new_set(root, "tiny_morph", SPEC)
     base = P.load(P.resolve("base/walk"))
     rng = np.random.default_rng(0)
-    man = {"set": "tiny_morph", "jobs": {}, "builds": []}
     jobs = [(b, "train") for b in "ABCD"] + [(b, "test") for b in test_built]
     for body, split in jobs:
         theta = base.theta + 0.002 * rng.standard_normal(base.theta.shape).astype(np.float32)
@@ -55,6 +51,17 @@ def make_tiny_set(root, test_built=("A+D",)):
 
 
 FLAT = dict(spatial_scale=1.0, depth=0.0, seed=0)
+
+
+def new_set(root, name, spec_text=None):
+    """``(spec file or None, set folder, empty manifest dict)`` of a tiny set under ``root``."""
+    spec = None
+    if spec_text is not None:
+        spec = root / f"{name}.toml"
+        spec.write_text(spec_text)
+    folder = root / name
+    folder.mkdir()
+    return spec, folder, {"set": name, "jobs": {}, "builds": []}
 
 
 def write_set_policy(folder, man, name, theta, body="A", split="train", motion="walk", terrain=FLAT, seed=0):

@@ -18,7 +18,7 @@ from pdlib.figures import interpolation as IP
 from pdlib.figures import motion_model as MM
 from pdlib.rl import policy as P
 
-from test_morphology_figures import write_set_policy
+from test_morphology_figures import new_set, write_set_policy
 
 torch.set_num_threads(1)
 
@@ -30,13 +30,9 @@ samples = 1000
 
 
 def make_tiny_motion_set(root):
-    spec = root / "tiny_motions.toml"
-    spec.write_text(SPEC)
-    folder = root / "tiny_motions"
-    folder.mkdir()
+    spec, folder, man = new_set(root, "tiny_motions", SPEC)
     base = P.load(P.resolve("base/walk"))
     rng = np.random.default_rng(0)
-    man = {"set": "tiny_motions", "jobs": {}, "builds": []}
     for motion in MOTIONS:
         offset = 0.01 * rng.standard_normal(base.theta.shape).astype(np.float32)
         for seed in (0, 1):

@@ -17,18 +17,16 @@ import torch
 from pdlib.figures import terrain as TE
 from pdlib.rl import policy as P
 
-from test_morphology_figures import make_tiny_set, write_set_policy
+from test_morphology_figures import make_tiny_set, new_set, write_set_policy
 
 torch.set_num_threads(1)
 
 
 def make_tiny_terrain_set(root):
     """A set folder (manifest.json + 2 files): walk on A over two rough terrains."""
-    folder = root / "tiny_terrain"
-    folder.mkdir()
+    _, folder, man = new_set(root, "tiny_terrain")
     base = P.load(P.resolve("base/walk"))
     rng = np.random.default_rng(1)
-    man = {"set": "tiny_terrain", "jobs": {}, "builds": []}
     for k, terr in enumerate((dict(spatial_scale=0.5, depth=0.1, seed=1), dict(spatial_scale=1.2, depth=0.25, seed=2))):
         theta = base.theta + 0.002 * rng.standard_normal(base.theta.shape).astype(np.float32)
         write_set_policy(folder, man, f"walk-A-t{k}-s0", theta, terrain=terr)
