@@ -305,8 +305,6 @@ BENCH_TARGETS["sample"] = _bench_sample
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from pdlib.evaluation import evaluate
     from pdlib.rl import policy
 

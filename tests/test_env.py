@@ -271,7 +271,7 @@ def test_observation_describes_the_state_at_the_end_of_the_step():
     for _ in range(12):
         act = env.mean_pose()[None].repeat(8, 0) + 0.1 * rng.standard_normal((8, 28))
         obs, *_ = env.step(act)
-    m, nq = env.models[0], env.models[0].nq
+    m = env.models[0]
     d = mujoco.MjData(m)
     qpos, qvel = env.sim_state()
     fresh = []

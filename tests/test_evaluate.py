@@ -108,8 +108,6 @@ def test_diverged_simulation_counts_as_a_fall():
 
 
 def test_fall_rate_metric():
-    from pdlib.evaluation import metrics
-
     r = evaluate.fall_rate("base/tpose", n=4, seconds=1.0)
     assert r["defined"] and r["n"] == 4 and 0 <= r["falls"] <= 4
     still_on_walk = evaluate.fall_rate("base/tpose", n=4, seconds=3.0, motion="walk")

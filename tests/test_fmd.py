@@ -7,7 +7,6 @@ import torch
 from pdlib.evaluation import fmd as F
 from pdlib.evaluation import fmd_train as FT
 from pdlib.evaluation import metrics as Mx
-from pdlib.body import motion
 
 ####################################################################################################
 # The Fréchet distance
@@ -152,3 +151,23 @@ def test_fmd_per_rollout_gives_nan_below_two_windows(shipped):
         got = F.fmd_per_rollout([walk[: K - 1], walk[:K], walk[: K + stride - 1], walk[: K + stride], walk], walk,
                                 shipped, stride=stride)  # fmt: skip
         assert np.isnan(got[:3]).all() and np.isfinite(got[3:]).all()
+
+
+def test_frechet_agrees_with_sqrtm_on_full_rank_and_is_exact_on_singular_covariances(rng):
+    from scipy import linalg
+
+    d = 7
+    A, B = rng.normal(size=(d, d)), rng.normal(size=(d, d))
+    S1, S2 = A @ A.T + 0.1 * np.eye(d), B @ B.T + 0.1 * np.eye(d)
+    mu1, mu2 = rng.normal(size=d), rng.normal(size=d)
+    want = np.sum((mu1 - mu2) ** 2) + np.trace(S1 + S2 - 2.0 * linalg.sqrtm(S1 @ S2).real)
+    assert F.frechet_distance(mu1, S1, mu2, S2) == pytest.approx(want, rel=1e-9)
+    # rank-deficient diagonals (a rollout with fewer windows than latent dimensions): the closed
+    # form sum (s1 - s2)^2 holds exactly, zeros included, and no "Matrix is singular" warning
+    s1, s2 = np.array([0.0, 1.0, 2.0, 0.0]), np.array([0.0, 0.5, 0.0, 3.0])
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = F.frechet_distance(np.zeros(4), np.diag(s1**2), np.zeros(4), np.diag(s2**2))
+    assert got == pytest.approx(np.sum((s1 - s2) ** 2), abs=1e-12)

@@ -311,17 +311,18 @@ def load_encoder(path: str | Path | None = None) -> MotionEncoder:
 ####################################################################################################
 
 
-def frechet_distance(mu1, S1, mu2, S2, eps: float = 1e-6) -> float:
+def frechet_distance(mu1, S1, mu2, S2) -> float:
     """Fréchet distance between Gaussians N(mu1, S1) and N(mu2, S2).
 
     # Eq. (FMD): FMD = ||mu_g - mu_r||^2 + tr(S_g + S_r - 2 (S_g S_r)^(1/2))  (paper Sec. 4)
-    ``scipy.linalg.sqrtm`` of the product; its tiny imaginary part (numerical noise, the
-    product of two PSD matrices has real non-negative eigenvalues) is dropped, and when the
-    product is singular ``eps * I`` is added to both covariances (as pytorch-fid does).
+    The trace of the square root is taken without ``scipy.linalg.sqrtm``: S_g S_r has the
+    eigenvalues of the symmetric PSD matrix R = S_g^(1/2) S_r S_g^(1/2), so
+    tr((S_g S_r)^(1/2)) = sum_i sqrt(lambda_i(R)), with S_g^(1/2) and the lambda_i from symmetric
+    eigendecompositions (negative round-off clipped to 0). This is exact for singular covariances
+    too (a rollout with fewer windows than latent dimensions), where sqrtm warns "Matrix is
+    singular" and pytorch-fid adds ``eps * I`` to both.
     The result is clamped at 0 against round-off.
     """
-    from scipy import linalg
-
     mu1, mu2 = np.atleast_1d(np.asarray(mu1, np.float64)), np.atleast_1d(np.asarray(mu2, np.float64))
     S1, S2 = np.atleast_2d(np.asarray(S1, np.float64)), np.atleast_2d(np.asarray(S2, np.float64))
     d = len(mu1)
@@ -329,14 +330,13 @@ def frechet_distance(mu1, S1, mu2, S2, eps: float = 1e-6) -> float:
         raise ValueError(f"expected mu (d,) and Sigma (d, d) twice; got {mu1.shape}, {S1.shape}, {mu2.shape}, {S2.shape}")
     if not all(np.isfinite(a).all() for a in (mu1, mu2, S1, S2)):
         raise ValueError("means and covariances must be finite")
-    covmean = linalg.sqrtm(S1 @ S2)
-    if not np.isfinite(covmean).all():
-        off = eps * np.eye(d)
-        covmean = linalg.sqrtm((S1 + off) @ (S2 + off))
-    if np.iscomplexobj(covmean):
-        covmean = covmean.real
+    w, V = np.linalg.eigh(0.5 * (S1 + S1.T))
+    root1 = (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T  # S1^(1/2)
+    R = root1 @ S2 @ root1
+    lam = np.linalg.eigvalsh(0.5 * (R + R.T))
+    tr_covmean = float(np.sum(np.sqrt(np.clip(lam, 0.0, None))))
     diff = mu1 - mu2
-    return max(0.0, float(diff @ diff + np.trace(S1) + np.trace(S2) - 2.0 * np.trace(covmean)))
+    return max(0.0, float(diff @ diff + np.trace(S1) + np.trace(S2) - 2.0 * tr_covmean))
 
 
 def fmd(sim, ref, encoder: MotionEncoder | None = None, stride: int = 1, ref_stride: int | None = None) -> float:
