@@ -130,6 +130,20 @@ def test_per_env_bodies_and_terrain():
     assert np.isfinite(obs).all()
 
 
+def test_ground_heights_are_one_lookup_per_terrain_and_equal_one_per_env():
+    """The vectorised ground lookup gives the per-env loop's numbers bit for bit, for every env
+    and for a subset, with two rough terrains in one batch."""
+    ts = ["0.5,0.3,2", "0.5,0.3,7", "0.5,0.3,2"]
+    env = ImitationEnv(EnvConfig(motion="walk", num_envs=3, terrain=ts, nthread=1))
+    rng = np.random.default_rng(0)
+    x, y = rng.uniform(-3, 3, 3), rng.uniform(-3, 3, 3)
+    per_env = np.array([env.terrains[e].height_at(x[e], y[e]) for e in range(3)])
+    assert np.array_equal(env._ground(range(3), x, y), per_env) and np.ptp(per_env) > 0
+    assert np.array_equal(env._ground(np.array([2, 1]), x[[2, 1]], y[[2, 1]]), per_env[[2, 1]])
+    flat = ImitationEnv(EnvConfig(motion="walk", num_envs=2, nthread=1))
+    assert np.array_equal(flat._ground(range(2), x[:2], y[:2]), np.zeros(2))
+
+
 def test_bad_inputs(walk_env):
     with pytest.raises(ValueError, match="act must have shape"):
         walk_env.step(np.zeros((3, 28)))

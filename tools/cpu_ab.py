@@ -41,9 +41,9 @@ def load(path: str, name: str):
     return mod
 
 
-def run(ppo, env_mod, iterations: int, motion: str, morph: str, cnp: str):
+def run(ppo, env_mod, iterations: int, motion: str, morph: str, cnp: str, terrain: str = "flat"):
     frame = dict(heading="x_axis") if "heading" in env_mod.EnvConfig.__dataclass_fields__ else {}
-    env_cfg = env_mod.EnvConfig(motion=motion, morph=morph, nthread=1, **frame)
+    env_cfg = env_mod.EnvConfig(motion=motion, morph=morph, terrain=terrain, nthread=1, **frame)
     cfg = ppo.PPOConfig(seed=0, torch_threads=1)
     cfg.samples = iterations * cfg.batch
     timing: dict = {}
@@ -62,6 +62,7 @@ def main():
     ap.add_argument("--motion", default="walk")
     ap.add_argument("--morph", default="A")
     ap.add_argument("--cnp", default="base/tpose")
+    ap.add_argument("--terrain", default="flat", help="e.g. 0.667,0.175,5 (a walk_terrain job's ground)")
     a = ap.parse_args()
     torch.set_num_threads(1)
     from pathlib import Path
@@ -75,7 +76,7 @@ def main():
     thetas = {k: set() for k in sides}
     for r in range(a.rounds + 1):
         for k, (ppo, env_mod) in (sides.items() if r % 2 == 0 else reversed(sides.items())):
-            t, theta = run(ppo, env_mod, a.iterations, a.motion, a.morph, a.cnp)
+            t, theta = run(ppo, env_mod, a.iterations, a.motion, a.morph, a.cnp, a.terrain)
             thetas[k].add(theta)
             if r > 0:  # round 0 warms up
                 res[k].append(t)

@@ -430,6 +430,9 @@ class ImitationEnv:
         self._ref_of_env = [self._refs[m] for m in self.morphs]
         self._ref_len = np.array([len(r.qpos) for r in self._ref_of_env])  # grid points of each env's table
         self._all_flat = all(t.is_flat for t in self.terrains)
+        distinct = list(dict.fromkeys(self.terrains))  # the ground under each env: one height lookup per distinct terrain
+        self._rough = [(t, k) for k, t in enumerate(distinct) if not t.is_flat]
+        self._terrain_of_env = np.array([distinct.index(t) for t in self.terrains])
         self._mean_pose = {m: mean_pose(r.qpos[:, 7:]) for m, r in self._refs.items()}
         self._same_ref = len(self._refs) == 1
         self.rng = np.random.default_rng(cfg.seed)
@@ -478,10 +481,19 @@ class ImitationEnv:
         return np.stack([getattr(r, name)[i] for r, i in zip(self._ref_of_env, idx)])
 
     def _ground(self, env_ids, x, y) -> np.ndarray:
+        """Ground height under (x, y) of each env in ``env_ids``: one vectorised
+        :meth:`Terrain.height_at` per distinct rough terrain (elementwise, so the same numbers as
+        one call per env), 0 on flat ground."""
+        g = np.zeros(len(env_ids))
         if self._all_flat:
-            return np.zeros(len(env_ids))
-        return np.array([self.terrains[e].height_at(xx, yy) for e, xx, yy in zip(env_ids, x, y)]) \
-            if any(not self.terrains[e].is_flat for e in env_ids) else np.zeros(len(env_ids))
+            return g
+        which = self._terrain_of_env[np.asarray(env_ids, dtype=np.int64)]
+        x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        for t, k in self._rough:
+            sel = which == k
+            if sel.any():
+                g[sel] = t.height_at(x[sel], y[sel])
+        return g
 
     def _reset_envs(self, ids: np.ndarray):
         import mujoco
