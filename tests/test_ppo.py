@@ -159,6 +159,7 @@ def test_killed_run_resumes_without_losing_iterations(tmp_path):
     proc.wait()
     before = ppo.load_log(log)
     assert len(before) >= 3
+    cpu_before = P.load(out / "tpose.policy").meta["cpu_s"]  # saved with the last checkpoint
     # resume with a budget a few iterations beyond where it stopped
     done = int(before[-1]["samples"])
     target = done + 3 * 8 * 32
@@ -169,7 +170,8 @@ def test_killed_run_resumes_without_losing_iterations(tmp_path):
     same = [{k: (v if v == v else None) for k, v in r.items()} for r in after[: len(before)]]  # NaN -> None
     assert same == [{k: (v if v == v else None) for k, v in r.items()} for r in before]  # kept as they were
     assert after[-1]["samples"] == target
-    P.load(out / "tpose.policy")
+    meta = P.load(out / "tpose.policy").meta
+    assert 0 < cpu_before < meta["cpu_s"]  # CPU seconds carried over the resume and summed
 
 
 def test_resume_takes_the_new_step_size(tmp_path):

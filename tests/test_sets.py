@@ -58,7 +58,9 @@ def test_tiny_set_builds_once_with_checksummed_files_and_metrics(tmp_path, capsy
         assert e["samples"] >= 256 and e["fall_rate"] is not None and e["tracking_error"] > 0
         assert "eval_4x0.5s_seed0" in pol.meta["metrics"] and pol.meta["recipe"]["morph"] == e["condition"]["body"]
         assert (out / f"{name}.log.csv").is_file()
+        assert 0 < e["train_cpu_s"] == pol.meta["cpu_s"]
     assert man["jobs"]["tpose-A+3D-s1"]["split"] == "test"
+    assert man["train_cpu_s_total"] == pytest.approx(sum(e["train_cpu_s"] for e in man["jobs"].values()), abs=0.2)
     assert man["build_wall_s"] > 0 and len(man["builds"]) == 1
     stamp = (out / "manifest.json").stat().st_mtime_ns
     assert build(tmp_path, spec) == 0  # nothing left to do
@@ -176,7 +178,7 @@ def test_ray_runner_gives_the_local_runners_policy(tmp_path):
     assert json.loads((tmp_path / "ray" / "manifest.json").read_text())["builds"][-1]["runner"] == "ray(local)"
     pa, pb = P.load(tmp_path / "local" / a["file"]), P.load(tmp_path / "ray" / b["file"])
     assert np.array_equal(pa.theta, pb.theta)
-    varying = {"sha256", "train_wall_s", "job_wall_s", "finished_at", "host", "train_seconds_this_call"}
+    varying = {"sha256", "train_wall_s", "train_cpu_s", "job_wall_s", "finished_at", "host", "train_seconds_this_call"}
     assert {k: v for k, v in a.items() if k not in varying} == {k: v for k, v in b.items() if k not in varying}
 
 

@@ -430,7 +430,7 @@ def run_job(job: Job, set_info: dict, runs_dir: str | Path, threads: int | None,
         job=job.name, split=job.split, file=f"{job.name}.policy", sha256=hashlib.sha256(blob).hexdigest(),
         condition=job.condition(), seed=job.seed, cnp=job.cnp, cnp_lambda=job.cnp_lambda,
         cnp_sha256=set_info.get("cnp_sha256", {}).get(job.cnp), samples=meta["samples"],
-        train_wall_s=meta["wall_s"], job_wall_s=round(time.time() - t0, 1),
+        train_wall_s=meta["wall_s"], train_cpu_s=meta.get("cpu_s"), job_wall_s=round(time.time() - t0, 1),
         stopped_by="samples" if meta["samples"] >= job.samples else "max_minutes",
         fall_rate=s["fall_rate"], fall_rate_defined=s["fall_rate_defined"], tracking_error=s["tracking_error"],
         dtw_median=s.get("dtw_median"), dtw_mean=s.get("dtw_mean"), dtw_median_no_fall=s.get("dtw_median_no_fall"),
@@ -592,6 +592,8 @@ def build(spec: SetSpec, workers: int = 1, ray: bool = False, ray_address: str |
         session["wall_s"] = round(time.time() - t0, 1)
         man["build_wall_s"] = round(sum(b["wall_s"] for b in man["builds"]), 1)
         man["train_wall_s_total"] = round(sum(x["train_wall_s"] for x in man["jobs"].values()), 1)
+        cpu = [x.get("train_cpu_s") for x in man["jobs"].values()]
+        man["train_cpu_s_total"] = round(sum(cpu), 1) if all(c is not None for c in cpu) else None
         man["spec"], man["spec_sha256"] = spec.path.name, spec.sha256
         _write_manifest(man, out)
         if bar is not None:
@@ -655,7 +657,8 @@ def report_markdown(spec: SetSpec, out: str | Path | None = None) -> str:
                      f"{b['wall_s'] / 60:.1f} min | {rate:.1f} |")  # fmt: skip
     done = [j for j in spec.jobs if j.name in man["jobs"]]
     lines += ["", f"{len(done)} of {len(spec.jobs)} jobs done; build time so far {man.get('build_wall_s', 0) / 3600:.2f} h "
-              f"(the manifest's `build_wall_s`), training time {man.get('train_wall_s_total', 0) / 3600:.2f} h.", "",
+              f"(the manifest's `build_wall_s`), training time {man.get('train_wall_s_total', 0) / 3600:.2f} h"
+              + (f" ({man['train_cpu_s_total'] / 3600:.2f} CPU hours)" if man.get("train_cpu_s_total") else "") + ".", "",
               "| job | split | falls | tracking error (m) | DTW median (m) | FMD | samples | training (min) |",
               "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     fmt = lambda v, d: "–" if v is None else f"{v:.{d}f}"  # noqa: E731

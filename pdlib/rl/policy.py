@@ -318,6 +318,7 @@ META_SCHEMA: dict = {
     "max_pose_error": (False, _opt_pos_num), "max_trunk_drop": (False, _opt_pos_num),
     "cnp": (False, _opt_str), "cnp_lambda": (False, _nonneg_num), "seed": (False, _nonneg_int),
     "samples": (False, _nonneg_int), "iterations": (False, _nonneg_int), "wall_s": (False, _nonneg_num),
+    "cpu_s": (False, _nonneg_num),
     "ppo": (False, _dict), "last_log": (False, _dict), "metrics": (False, _dict),
     "recipe": (False, _dict), "set": (False, _dict), "generated": (False, _dict), "extra": (False, _dict),
 }  # fmt: skip

@@ -242,6 +242,9 @@ class TrainState:
     iteration: int = 0
     samples: int = 0
     wall_s: float = 0.0
+    cpu_s: float = 0.0
+    """CPU seconds of the training process (every thread), summed over resumes: unlike
+    ``wall_s``, not inflated by a paused or shared machine"""
     log: list = field(default_factory=list)
 
 
@@ -384,6 +387,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
     tm = dict.fromkeys(PHASES, 0.0)
     t_loop, samples0 = time.perf_counter(), st.samples
     t_start = time.perf_counter() - st.wall_s
+    cpu_start = time.process_time() - st.cpu_s
     while st.samples < cfg.samples and st.wall_s < cfg.max_wall_s:
         t_iter = time.perf_counter()
         finished_len, n_diverged = [], 0
@@ -492,6 +496,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         st.iteration += 1
         st.samples += T * N
         wall_before, st.wall_s = st.wall_s, time.perf_counter() - t_start
+        st.cpu_s = time.process_time() - cpu_start
         cnp_dist = float(torch.linalg.norm(actor.theta_tensor().detach() - theta_cnp)) if theta_cnp is not None else 0.0
         row = dict(
             iteration=st.iteration, samples=st.samples, wall_s=round(st.wall_s, 2),
@@ -567,6 +572,7 @@ def _save_policy(path, actor, env_cfg: EnvConfig, cfg: PPOConfig, st: TrainState
         name=Path(path).stem, **env_cfg.to_meta(),  # the environment, read back by EnvConfig.from_meta
         cnp=cnp_name, cnp_lambda=cfg.cnp_lambda if cnp_name else 0.0,
         seed=cfg.seed, samples=st.samples, iterations=st.iteration, wall_s=round(st.wall_s, 1),
+        cpu_s=round(st.cpu_s, 1),
         ppo={k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},
         last_log=st.log[-1] if st.log else {},
     )  # fmt: skip
