@@ -444,7 +444,16 @@ def _add_export(sub) -> None:
 def _cmd_set(args: argparse.Namespace) -> int:
     from pdlib.policyset import builder as sets
 
-    spec = sets.load_spec(args.spec)
+    if len(args.spec) > 1:  # several sets, one after the other (a build queue), each as if alone
+        clash = [f"--{k}" for k in ("out", "runs", "only") if getattr(args, k, None)]
+        if clash:
+            raise ValueError(f"{', '.join(clash)} name one set's folders or jobs: give one spec with them")
+        specs = [sets.load_spec(s) for s in args.spec]  # every spec checked before the first job starts
+        rc = 0
+        for spec in specs:
+            rc = max(rc, _cmd_set(argparse.Namespace(**{**vars(args), "spec": [str(spec.path)]})))
+        return rc
+    spec = sets.load_spec(args.spec[0])
     if args.set_command == "build":
         use_ray = args.ray is not None
         man = sets.build(spec, workers=args.workers, ray=use_ray, ray_address=args.ray or None, out=args.out,
@@ -466,6 +475,7 @@ def _cmd_set(args: argparse.Namespace) -> int:
         if r["state"] == "done":
             extra = (f"falls {r['fall_rate']:.3f}  track {r['tracking_error']:.3f} m  dtw_med {r['dtw_median']}  "
                      f"fmd {r['fmd']}  {r['samples'] / 1e6:.1f}M in {r['train_wall_s'] / 60:.1f} min"
+                     + (f" ({r['train_cpu_s'] / 60:.1f} CPU min)" if r.get("train_cpu_s") else "")
                      + ("  FLAGGED" if r["flagged"] else ""))  # fmt: skip
         elif "samples" in r:
             extra = f"{r['samples'] / 1e6:.2f}M samples, {r['train_wall_s'] / 60:.1f} min so far"
@@ -483,7 +493,8 @@ def _add_set(sub) -> None:
     for name, text in (("build", "run every job of the set that is not finished (resumable: rerun after a kill)"),
                        ("status", "done / running / started / to-do, with each finished job's metrics")):  # fmt: skip
         q = ssub.add_parser(name, help=text)
-        q.add_argument("spec", help="a set spec (.toml) or a shipped one's name (walk_morph)")
+        q.add_argument("spec", nargs="+", help="a set spec (.toml) or a shipped one's name (walk_morph); several: "
+                                                "one after the other (a build queue)")
         q.add_argument("--out", default=None, help="the set's folder (default: pdlib/data/policies/<name> for a "
                                                    "shipped spec, else <spec folder>/<name>)")
         q.add_argument("--runs", default=None, help="where the jobs' run folders go (default runs/sets/<name>)")

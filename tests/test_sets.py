@@ -115,6 +115,26 @@ def test_a_corrupt_manifest_or_a_missing_file_is_an_error_and_is_left_alone(tmp_
     assert (out / "manifest.json").read_text() == good[:-40]  # never overwritten
 
 
+def test_several_specs_build_one_after_the_other_and_a_bad_one_stops_them_before_any_job(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the default run folders, runs/sets/<name>, go under it
+    a = tiny_spec(tmp_path)
+    b = tmp_path / "tiny2.toml"
+    b.write_text(a.read_text().replace('name = "tiny"', 'name = "tiny2"').replace('bodies = ["A", "B"]', 'bodies = ["C"]'))
+    bad = tmp_path / "bad.toml"
+    bad.write_text(a.read_text().replace('motion = "tpose"', 'motion = "moonwalk"'))
+    assert main(["set", "build", str(a), str(bad), "--no-progress"]) == 2  # every spec is read first
+    assert "'motion' must be one of" in capsys.readouterr().err and not (tmp_path / "tiny").exists()
+    assert main(["set", "build", str(a), str(b), "--runs", str(tmp_path / "r"), "--no-progress"]) == 2
+    assert "--runs name one set's folders" in capsys.readouterr().err
+    assert main(["set", "build", str(a), str(b), "--no-progress", "--workers", "2"]) == 0
+    assert sorted(json.loads((tmp_path / "tiny2" / "manifest.json").read_text())["jobs"]) == ["tpose-A+3D-s1", "tpose-C-s0"]
+    assert len(json.loads((tmp_path / "tiny" / "manifest.json").read_text())["jobs"]) == 3
+    capsys.readouterr()
+    assert main(["set", "status", str(a), str(b)]) == 0
+    out = capsys.readouterr().out
+    assert "set tiny (" in out and "set tiny2 (" in out and "CPU min" in out
+
+
 @pytest.mark.parametrize("extra, key", [
     ('colour = "red"\n', "unknown key 'colour'"),
     ('[[group]]\nbodies = ["Z"]\nseeds = [0]\n', "unknown morphology 'Z'"),

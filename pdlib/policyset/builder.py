@@ -503,7 +503,7 @@ def status(spec: SetSpec, out: str | Path | None = None, runs: str | Path | None
         row = dict(job=j.name, split=j.split, state=state, budget=j.samples)
         if e is not None:
             row.update({k: e.get(k) for k in ("fall_rate", "tracking_error", "dtw_median", "fmd", "samples",
-                                              "train_wall_s", "job_wall_s", "flagged")})  # fmt: skip
+                                              "train_wall_s", "train_cpu_s", "job_wall_s", "flagged")})  # fmt: skip
         elif state in ("running", "started") and (run_dir / "log.csv").exists():
             with contextlib.suppress(Exception):
                 last = (run_dir / "log.csv").read_text().strip().splitlines()[-1].split(",")
