@@ -314,10 +314,10 @@ WAITS = reproduce.FIGURES["fig12"].missing(PROFILE)  # None once the set is buil
 if WAITS is None:
     paths12 = reproduce.make("fig12", PROFILE)
     display(Image(filename=str(paths12[0])))
-    print(json.loads(paths12[1].read_text())["summary"])
+    # make printed the paper's two numbers for the generated policies and both baselines, against RL
     render.show_video(render.read_video(paths12[2]), fps=30, title="flat-trained RL | generated, on rough ground")
 else:
-    print(f"not yet: {WAITS} (12 jobs of about 13 min of a core); then rerun this cell")
+    print(f"not yet: {WAITS} (12 jobs of about 15 min of a core); then rerun this cell")
 """)
 md(r"""
 ## Summary
