@@ -163,12 +163,18 @@ second: rendering on the CPU is most of the wait) beside the character's picture
 of the fall if it falls. The five height fractions (head,
 torso, thigh, shin, heel) are divided by their sum, so every setting is a body. The two terrain
 sliders (spatial scale in metres, depth as a fraction of the largest bump for that scale, §5.2)
-put the same body on rough ground; the morphology model knows no terrain (`walk_terrain` is not
-built yet), so the policy is sampled for the body and run on the terrain as it is: the
-flat-trained baseline of Fig. 12.
+put the same body on rough ground. With the `walk_terrain` set built, a rough terrain is
+sampled from the body + terrain model of §10 (10 + 2 scalars, trained here the first time and
+then loaded from `runs/`); without it the body-only model's policy is run on the terrain as it
+is (the flat-trained baseline of Fig. 12), and the printout says so.
 """)
 code(r"""
 from ipywidgets import FloatSlider
+from pdlib.figures import terrain as TR
+
+# the body + terrain model once walk_terrain is built (quick: a tiny one on what is built)
+PD_TERRAIN = TR.terrain_model(PROFILE, out_dir=TR.model_dir(PROFILE)) if reproduce.FIGURES["fig12"].missing(PROFILE) is None else None
+print("rough terrain:", "the body + terrain model" if PD_TERRAIN is not None else "the body-only model, run on the terrain as it is")
 
 A, ranges = character.get_morphology("A"), character.Morphology.ranges()
 SLIDER_SECONDS = []  # slider release -> video shown, seconds
@@ -178,7 +184,8 @@ def view(terrain_scale=1.0, terrain_depth=0.0, **body_values):
     t0 = time.perf_counter()
     body = morphology.slider_body(**body_values)
     terrain = None if terrain_depth == 0 else f"{terrain_scale},{terrain_depth}"
-    r = morphology.try_body(pd, body, terrain, seconds=SECONDS, fps=SLIDER_FPS)
+    model = PD_TERRAIN if terrain is not None and PD_TERRAIN is not None else pd
+    r = morphology.try_body(model, body, terrain, seconds=SECONDS, fps=SLIDER_FPS)
     render.show_video(render.side_by_side(np.repeat(r["picture"][None], len(r["frames"]), 0), r["frames"]), fps=r["fps"])
     SLIDER_SECONDS.append(time.perf_counter() - t0)
     fell = f"fell after {r['fall_s']:.1f} s" if r["fell"] else f"did not fall in {SECONDS:g} s"
@@ -201,6 +208,8 @@ longer thighs (the issue's target: at most 5 s from release to video).
 code(r"""
 view(height=1.85, thigh=0.30)
 print(f"slider -> video: {SLIDER_SECONDS[-1]:.1f} s (first view, with the renderer's start: {SLIDER_SECONDS[0]:.1f} s)")
+view(terrain_scale=0.875, terrain_depth=0.21)  # body A on rough ground: the terrain sliders' wait
+print(f"terrain slider -> video: {SLIDER_SECONDS[-1]:.1f} s")
 # a policy that falls early makes a short video; the nearest-body policy walks the whole 4 s: the longest wait
 t0 = time.perf_counter()
 r = morphology.try_body(pd, morphology.slider_body(height=1.85, thigh=0.30), seconds=SECONDS, fps=SLIDER_FPS, method="nearest")
@@ -347,8 +356,13 @@ md(r"""
   hull the generated policy falls in 0-24 %, about as often as the nearest body's, while the
   linear regression, which matches the model inside the hull, extrapolates and falls in 37-100 %.
   §9's printout is this run's numbers.
-* The terrain sliders run the body's policy on rough ground; a model that knows terrains needs the
-  `walk_terrain` set (paper §5.2, Fig. 12); §10 makes Fig. 12 once it is built.
+* Fig. 12 (§10, session 12, full profile: 6 unseen terrains x the 18 test bodies, 64 rollouts
+  each): the body + terrain model's policy falls less often than the body's flat-trained RL
+  policy in 66.7 % of the combinations, by +7.9 points on average (paper: 63.73 %, +9.24). The
+  body-only model manages +3.1 points, so the 12 terrain policies add about 5; a linear regression
+  on the same 12 scalars does better than both (92.6 %, +19.6): with every terrain policy on body
+  A, an additive model carries the terrain's effect over to every body. §10's printout is this
+  run's numbers.
 * Memorisation and ONNX export work on generated policies like on trained ones.
 
 ## Exercises
