@@ -1,3 +1,4 @@
+import dataclasses
 import numpy as np
 import pytest
 
@@ -57,6 +58,32 @@ def test_same_seed_same_rollout():
         return np.array(out)
 
     assert np.array_equal(run(), run())
+
+
+@pytest.mark.parametrize("terrain", ["flat", "0.5,0.3,2"])
+def test_an_environment_restored_from_its_state_dict_continues_bit_for_bit(terrain):
+    """What a resumed training run stands on: a new environment given ``state_dict()`` steps on
+    exactly as the first (falls and resets included), and its first observation is the one the
+    first environment's last step returned."""
+    cfg = EnvConfig(motion="walk", num_envs=5, nthread=2, seed=2, terrain=terrain, init_noise=0.05)
+    a = ImitationEnv(cfg)
+    obs = a.reset(seed=2)
+    act_rng = np.random.default_rng(4)
+    acts = [a.mean_pose() + 0.6 * act_rng.normal(size=(5, 28)) for _ in range(60)]  # noisy: some fall
+    for act in acts[:25]:
+        obs, *_ = a.step(act)
+    b = ImitationEnv(dataclasses.replace(cfg, seed=99))
+    b.reset(seed=99)
+    assert np.array_equal(b.load_state_dict(a.state_dict()), obs)
+    resets = 0
+    for act in acts[25:]:
+        oa, ra, ta, ua, _ = a.step(act)
+        ob, rb, tb, ub, _ = b.step(act)
+        resets += int((ta | ua).sum())
+        assert np.array_equal(oa, ob) and np.array_equal(ra, rb) and np.array_equal(ta, tb) and np.array_equal(ua, ub)
+    assert resets > 0  # the reset generator's state was carried over too
+    with pytest.raises(ValueError, match="same num_envs"):
+        ImitationEnv(dataclasses.replace(cfg, num_envs=3)).load_state_dict(a.state_dict())
 
 
 def test_a_character_does_not_depend_on_its_batch():

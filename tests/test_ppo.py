@@ -174,6 +174,43 @@ def test_killed_run_resumes_without_losing_iterations(tmp_path):
     assert 0 < cpu_before < meta["cpu_s"]  # CPU seconds carried over the resume and summed
 
 
+def _train_in_steps(out, stops, reward="tracking"):
+    for n in stops:
+        path = ppo.train(EnvConfig(motion="walk", init_noise=0.05, reward=reward), tiny_cfg(samples=n * 8 * 16), out,
+                         progress=False)  # fmt: skip
+    return P.load(path), ppo.load_log(out / "log.csv")
+
+
+def _same_rows(a, b):
+    keep = [k for k in ppo.LOG_FIELDS if k not in ("wall_s", "samples_per_s")]
+    return [[r[k] if r[k] == r[k] else None for k in keep] for r in a] == [[r[k] if r[k] == r[k] else None for k in keep] for r in b]
+
+
+@pytest.mark.parametrize("reward", ["tracking", "amp"])
+def test_a_resumed_run_gives_the_policy_of_the_uninterrupted_run(tmp_path, reward):
+    """Stopped after 2 and 3 of 5 iterations and resumed each time, a run ends with the same
+    theta and log as the same run done in one go (episodes end and restart in between: the
+    characters, the reset, action and discriminator generators carry over)."""
+    whole, log_w = _train_in_steps(tmp_path / "whole", [5], reward)
+    parts, log_p = _train_in_steps(tmp_path / "parts", [2, 3, 5], reward)
+    assert np.array_equal(whole.theta, parts.theta)
+    assert sum(r["episodes"] for r in log_w) > 0 and _same_rows(log_w, log_p)
+    assert whole.meta["resumes"] == [] and parts.meta["resumes"] == [dict(iteration=2, exact=True), dict(iteration=3, exact=True)]
+
+
+def test_a_checkpoint_without_the_environment_state_still_resumes(tmp_path):
+    """Checkpoints written before 2026-12-17 kept two seeds, not the environment: they resume by
+    restarting every character, and the policy file says so."""
+    out = tmp_path / "old"
+    _train_in_steps(out, [2])
+    ck = torch.load(out / "checkpoint.pt", weights_only=False)
+    for k in ("env", "gen_state", "ep_len"):
+        del ck[k]
+    torch.save(ck, out / "checkpoint.pt")
+    pol, log = _train_in_steps(out, [3])
+    assert [r["iteration"] for r in log] == [1, 2, 3] and pol.meta["resumes"] == [dict(iteration=2, exact=False)]
+
+
 def test_resume_takes_the_new_step_size(tmp_path):
     """A plateaued run can be continued with a smaller fixed step size (``pdlib train --lr-actor``)."""
     out = tmp_path / "tp"

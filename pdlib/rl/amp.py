@@ -98,8 +98,10 @@ class AMP:
         return {k: float(np.mean(v)) for k, v in out.items()}
 
     def state_dict(self) -> dict:
-        return dict(disc=self.disc.state_dict(), opt=self.opt.state_dict())
+        return dict(disc=self.disc.state_dict(), opt=self.opt.state_dict(), rng=self.rng.bit_generator.state)
 
     def load_state_dict(self, d: dict):
         self.disc.load_state_dict(d["disc"])
         self.opt.load_state_dict(d["opt"])
+        if "rng" in d:  # older checkpoints (before 2026-12-17) did not keep the minibatch generator
+            self.rng.bit_generator.state = d["rng"]

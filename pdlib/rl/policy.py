@@ -304,6 +304,12 @@ def _terrain(v):
     return None
 
 
+def _resumes(v) -> str | None:
+    ok = isinstance(v, list) and all(isinstance(r, dict) and set(r) == {"iteration", "exact"} and _is_int(r["iteration"])
+                                     and r["iteration"] >= 0 and isinstance(r["exact"], bool) for r in v)  # fmt: skip
+    return None if ok else "a list of {iteration: integer >= 0, exact: true/false}"
+
+
 # key -> (required, check(value) -> None if valid, else what it must be)
 META_SCHEMA: dict = {
     "format_version": (True, _pos_int), "pdlib_version": (False, _str),
@@ -318,7 +324,7 @@ META_SCHEMA: dict = {
     "max_pose_error": (False, _opt_pos_num), "max_trunk_drop": (False, _opt_pos_num),
     "cnp": (False, _opt_str), "cnp_lambda": (False, _nonneg_num), "seed": (False, _nonneg_int),
     "samples": (False, _nonneg_int), "iterations": (False, _nonneg_int), "wall_s": (False, _nonneg_num),
-    "cpu_s": (False, _nonneg_num),
+    "cpu_s": (False, _nonneg_num), "resumes": (False, _resumes),
     "ppo": (False, _dict), "last_log": (False, _dict), "metrics": (False, _dict),
     "recipe": (False, _dict), "set": (False, _dict), "generated": (False, _dict), "extra": (False, _dict),
 }  # fmt: skip

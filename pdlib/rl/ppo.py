@@ -246,6 +246,10 @@ class TrainState:
     """CPU seconds of the training process (every thread), summed over resumes: unlike
     ``wall_s``, not inflated by a paused or shared machine"""
     log: list = field(default_factory=list)
+    resumes: list = field(default_factory=list)
+    """one ``{"iteration", "exact"}`` per resume: where the run was continued from a checkpoint,
+    and whether it continued bit for bit (checkpoints before the environment's state was saved in
+    them restart every character)"""
 
 
 def _atomic_torch_save(obj, path: Path):
@@ -361,14 +365,24 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             opt_pi.param_groups[0]["lr"], opt_pi.param_groups[1]["lr"] = cfg.lr_actor, cfg.lr_actor * cfg.bias_lr_mult
             opt_v.param_groups[0]["lr"] = cfg.lr_critic
         st = TrainState(**ck["state"])
-        env.rng = np.random.default_rng(ck["env_rng_seed"])
-        gen.manual_seed(int(ck["gen_seed"]))
         if ck.get("theta_cnp") is not None:
             theta_cnp = ck["theta_cnp"]
         if amp is not None and ck.get("amp") is not None:
             amp.load_state_dict(ck["amp"])
-
-    obs = env.reset(seed=cfg.seed + 7919 * st.iteration)
+        exact = ck.get("env") is not None
+        if exact:  # every character where it was, the generators where they were: bit for bit
+            obs = env.load_state_dict(ck["env"])
+            gen.set_state(ck["gen_state"])
+            ep_len = np.asarray(ck["ep_len"], dtype=float).copy()
+        else:  # an older checkpoint (before 2026-12-17): restart the characters from reseeded generators
+            env.rng = np.random.default_rng(ck["env_rng_seed"])
+            gen.manual_seed(int(ck["gen_seed"]))
+            obs = env.reset(seed=cfg.seed + 7919 * st.iteration)
+            ep_len = np.zeros(cfg.num_envs)
+        st.resumes.append(dict(iteration=st.iteration, exact=exact))
+    else:
+        obs = env.reset(seed=cfg.seed + 7919 * st.iteration)
+        ep_len = np.zeros(cfg.num_envs)
     T, N = cfg.horizon, cfg.num_envs
     buf_obs = np.zeros((T, N, obs_dim), np.float32)
     buf_act = np.zeros((T, N, P.ACT_DIM), np.float32)
@@ -382,7 +396,6 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         from tqdm.auto import tqdm
 
         bar = tqdm(total=cfg.samples, initial=st.samples, unit="sample", unit_scale=True, desc=name, smoothing=0.1)
-    ep_len = np.zeros(N)
     log_writer = _LogWriter(log_path)
     tm = dict.fromkeys(PHASES, 0.0)
     t_loop, samples0 = time.perf_counter(), st.samples
@@ -516,11 +529,15 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             # the checkpoint first: it holds the log too, so a kill between the two writes leaves
             # log.csv one row behind (or with a torn last row: rewritten on resume), never ahead
             # of what resumes
+            # the two seeds are what an older checkpoint resumed from; they are still drawn
+            # (and kept), so that a run that is never interrupted gives the same policy as before
+            env_rng_seed = int(env.rng.integers(2**62))
+            gen_seed = int(torch.randint(2**62, (1,), generator=gen))
             _atomic_torch_save(dict(actor=actor.state_dict(), critic=critic.state_dict(), opt_pi=opt_pi.state_dict(),
                                     opt_v=opt_v.state_dict(), state=_state_dict(st), theta_cnp=theta_cnp,
-                                    amp=amp.state_dict() if amp is not None else None,
-                                    env_rng_seed=int(env.rng.integers(2**62)), run_config=run_config,
-                                    gen_seed=int(torch.randint(2**62, (1,), generator=gen))), ckpt_path)  # fmt: skip
+                                    amp=amp.state_dict() if amp is not None else None, run_config=run_config,
+                                    env_rng_seed=env_rng_seed, gen_seed=gen_seed,
+                                    env=env.state_dict(), gen_state=gen.get_state(), ep_len=ep_len.copy()), ckpt_path)  # fmt: skip
             log_writer.write(st.log)
             _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
         # a snapshot each time the wall clock passes a multiple of the interval (whatever files a
@@ -572,7 +589,7 @@ def _save_policy(path, actor, env_cfg: EnvConfig, cfg: PPOConfig, st: TrainState
         name=Path(path).stem, **env_cfg.to_meta(),  # the environment, read back by EnvConfig.from_meta
         cnp=cnp_name, cnp_lambda=cfg.cnp_lambda if cnp_name else 0.0,
         seed=cfg.seed, samples=st.samples, iterations=st.iteration, wall_s=round(st.wall_s, 1),
-        cpu_s=round(st.cpu_s, 1),
+        cpu_s=round(st.cpu_s, 1), resumes=list(st.resumes),
         ppo={k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},
         last_log=st.log[-1] if st.log else {},
     )  # fmt: skip

@@ -527,6 +527,29 @@ class ImitationEnv:
             mujoco.mj_forward(m, d)
             self._last_sens[e] = d.sensordata
 
+    _STATE_ARRAYS = ("_state", "t_idx", "start_idx", "origin", "_last_sens")
+
+    def state_dict(self) -> dict:
+        """Everything the next :meth:`step` depends on besides the actions: the physics state of
+        every character, its clip time and start, its terrain origin, its last sensors and the
+        reset generator's state. :meth:`load_state_dict` of it in a new environment of the same
+        config continues bit for bit (what a resumed training run needs). MuJoCo's solver warm
+        start is not part of it: each rollout call starts from the state alone (measured: the
+        same result from a fresh ``MjData`` and from one that simulated another character)."""
+        return {k: getattr(self, k).copy() for k in self._STATE_ARRAYS} | {"rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, d: dict) -> np.ndarray:
+        """Restore :meth:`state_dict`; returns the current observation (as :meth:`reset` does)."""
+        for k in self._STATE_ARRAYS:
+            cur, new = getattr(self, k), np.asarray(d[k])
+            if new.shape != cur.shape:
+                raise ValueError(f"environment state {k!r} has shape {new.shape}, this environment {cur.shape}: "
+                                 "the same num_envs and model are needed")  # fmt: skip
+            cur[...] = new
+        self.rng = np.random.default_rng()
+        self.rng.bit_generator.state = d["rng"]
+        return self._observe(self._last_sens)
+
     def reset(self, seed: int | None = None) -> np.ndarray:
         if seed is not None:
             self.rng = np.random.default_rng(seed)
