@@ -185,6 +185,8 @@ def test_the_next_sets_specs_parse_into_the_jobs_their_issues_ask_for():
     assert [j.seed for j in abl.jobs] == sorted(j.seed for j in abl.jobs)
     ft = sets.load_spec("walk_fast_ft")  # Figs. 22-23: the fast walk with the walk as its CNP
     assert len(ft.jobs) == 4 and {(j.motion, j.body, j.cnp) for j in ft.jobs} == {("walk_fast", "A", "base/walk")}
+    fs = sets.load_spec("walk_fast_from_set")  # the same, from the motion set's own walk (Figs. 16, 22)
+    assert len(fs.jobs) == 4 and {(j.motion, j.body, j.cnp) for j in fs.jobs} == {("walk_fast", "A", "motions/walk-A-s0")}
 
 
 def test_ray_runner_gives_the_local_runners_policy(tmp_path):
@@ -238,7 +240,9 @@ def test_load_gives_the_files_weights_and_their_bodies(tmp_path):
 
 def test_time_left_is_the_median_job_times_the_jobs_left_over_the_workers():
     rows = [dict(state="done", job_wall_s=600.0, budget=100), dict(state="done", job_wall_s=1200.0, budget=100),
-            dict(state="done", job_wall_s=900.0, budget=100), dict(state="running", samples=25, budget=100),
+            # resumed: its last call trained 240 of its 840 s and evaluated for 60 s
+            dict(state="done", job_wall_s=300.0, train_seconds_this_call=240.0, train_wall_s=840.0, budget=100),
+            dict(state="running", samples=25, budget=100),
             dict(state="started", samples=50, budget=100), dict(state="todo", budget=100)]  # fmt: skip
     t = sets.time_left(rows, workers=2)
     assert t["median_job_minutes"] == 15.0 and t["jobs_left"] == pytest.approx(0.75 + 0.5 + 1.0)

@@ -504,7 +504,8 @@ def status(spec: SetSpec, out: str | Path | None = None, runs: str | Path | None
         row = dict(job=j.name, split=j.split, state=state, budget=j.samples)
         if e is not None:
             row.update({k: e.get(k) for k in ("fall_rate", "tracking_error", "dtw_median", "fmd", "samples",
-                                              "train_wall_s", "train_cpu_s", "job_wall_s", "flagged")})  # fmt: skip
+                                              "train_wall_s", "train_cpu_s", "job_wall_s", "train_seconds_this_call",
+                                              "flagged")})  # fmt: skip
         elif state in ("running", "started") and (run_dir / "log.csv").exists():
             with contextlib.suppress(Exception):
                 last = (run_dir / "log.csv").read_text().strip().splitlines()[-1].split(",")
@@ -515,12 +516,17 @@ def status(spec: SetSpec, out: str | Path | None = None, runs: str | Path | None
 
 def time_left(rows: list[dict], workers: int = 2) -> dict | None:
     """An estimate of the build's remaining wall time from :func:`status` rows: the median job's
-    wall time (training and evaluation) of the finished jobs, times the jobs left (a started or
-    running job counts by the share of its samples budget still to go), over ``workers``. None
-    before any job has finished. ``{"minutes", "median_job_minutes", "jobs_left", "workers"}``."""
+    wall time (all its training, over every resume, and its evaluation) of the finished jobs,
+    times the jobs left (a started or running job counts by the share of its samples budget still
+    to go), over ``workers``. None before any job has finished. ``{"minutes",
+    "median_job_minutes", "jobs_left", "workers"}``."""
     import statistics
 
-    walls = [r.get("job_wall_s") or r.get("train_wall_s") for r in rows if r["state"] == "done"]
+    def whole(r):  # a resumed job's job_wall_s is its last call's: add the training before it
+        train, job, this = r.get("train_wall_s"), r.get("job_wall_s"), r.get("train_seconds_this_call")
+        return train + max(0.0, job - this) if train and job and this is not None else job or train
+
+    walls = [whole(r) for r in rows if r["state"] == "done"]
     walls = [w for w in walls if w]
     if not walls:
         return None
