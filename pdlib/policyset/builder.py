@@ -430,7 +430,8 @@ def run_job(job: Job, set_info: dict, runs_dir: str | Path, threads: int | None,
         job=job.name, split=job.split, file=f"{job.name}.policy", sha256=hashlib.sha256(blob).hexdigest(),
         condition=job.condition(), seed=job.seed, cnp=job.cnp, cnp_lambda=job.cnp_lambda,
         cnp_sha256=set_info.get("cnp_sha256", {}).get(job.cnp), samples=meta["samples"],
-        train_wall_s=meta["wall_s"], train_cpu_s=meta.get("cpu_s"), job_wall_s=round(time.time() - t0, 1),
+        train_wall_s=meta["wall_s"], train_cpu_s=meta.get("cpu_s"), resumes=meta.get("resumes"),
+        job_wall_s=round(time.time() - t0, 1),
         stopped_by="samples" if meta["samples"] >= job.samples else "max_minutes",
         fall_rate=s["fall_rate"], fall_rate_defined=s["fall_rate_defined"], tracking_error=s["tracking_error"],
         dtw_median=s.get("dtw_median"), dtw_mean=s.get("dtw_mean"), dtw_median_no_fall=s.get("dtw_median_no_fall"),
@@ -503,7 +504,8 @@ def status(spec: SetSpec, out: str | Path | None = None, runs: str | Path | None
         row = dict(job=j.name, split=j.split, state=state, budget=j.samples)
         if e is not None:
             row.update({k: e.get(k) for k in ("fall_rate", "tracking_error", "dtw_median", "fmd", "samples",
-                                              "train_wall_s", "train_cpu_s", "job_wall_s", "flagged")})  # fmt: skip
+                                              "train_wall_s", "train_cpu_s", "job_wall_s", "train_seconds_this_call",
+                                              "flagged")})  # fmt: skip
         elif state in ("running", "started") and (run_dir / "log.csv").exists():
             with contextlib.suppress(Exception):
                 last = (run_dir / "log.csv").read_text().strip().splitlines()[-1].split(",")
@@ -514,12 +516,17 @@ def status(spec: SetSpec, out: str | Path | None = None, runs: str | Path | None
 
 def time_left(rows: list[dict], workers: int = 2) -> dict | None:
     """An estimate of the build's remaining wall time from :func:`status` rows: the median job's
-    wall time (training and evaluation) of the finished jobs, times the jobs left (a started or
-    running job counts by the share of its samples budget still to go), over ``workers``. None
-    before any job has finished. ``{"minutes", "median_job_minutes", "jobs_left", "workers"}``."""
+    wall time (all its training, over every resume, and its evaluation) of the finished jobs,
+    times the jobs left (a started or running job counts by the share of its samples budget still
+    to go), over ``workers``. None before any job has finished. ``{"minutes",
+    "median_job_minutes", "jobs_left", "workers"}``."""
     import statistics
 
-    walls = [r.get("job_wall_s") or r.get("train_wall_s") for r in rows if r["state"] == "done"]
+    def whole(r):  # a resumed job's job_wall_s is its last call's: add the training before it
+        train, job, this = r.get("train_wall_s"), r.get("job_wall_s"), r.get("train_seconds_this_call")
+        return train + max(0.0, job - this) if train and job and this is not None else job or train
+
+    walls = [whole(r) for r in rows if r["state"] == "done"]
     walls = [w for w in walls if w]
     if not walls:
         return None
