@@ -176,7 +176,7 @@ def test_distance_to_cnp_of_shipped_policies():
 # The targets, on synthetic sets that pass and that fail
 ####################################################################################################
 
-EIGHT = ["walk", "walk_slow", "walk_fast", "run", "punch", "kick", "spin", "jump"]
+EIGHT = ["walk", "walk_slow", "walk_fast", "run", "punch", "kick", "crawl", "jump"]
 
 
 def _arms(spread_c=0.1, spread_a=3.0, quality=None):

@@ -181,7 +181,7 @@ def test_the_next_sets_specs_parse_into_the_jobs_their_issues_ask_for():
     assert {j.motion for j in abl.jobs} <= motions and abl.jobs[0].samples == mot.jobs[0].samples
     # seed order: every motion's first seed before any second one (a half-built set has every motion)
     assert [j.seed for j in mot.jobs] == sorted(j.seed for j in mot.jobs)
-    assert [j.motion for j in mot.jobs[:8]] == ["walk", "walk_slow", "walk_fast", "run", "punch", "kick", "spin", "jump"]
+    assert [j.motion for j in mot.jobs[:8]] == ["walk", "walk_slow", "walk_fast", "run", "punch", "kick", "crawl", "jump"]
     assert [j.seed for j in abl.jobs] == sorted(j.seed for j in abl.jobs)
     ft = sets.load_spec("walk_fast_ft")  # Figs. 22-23: the fast walk with the walk as its CNP
     assert len(ft.jobs) == 4 and {(j.motion, j.body, j.cnp) for j in ft.jobs} == {("walk_fast", "A", "base/walk")}

@@ -34,7 +34,7 @@ from policies representing other motions" (Fig. 3, 12 motions x 5 trainings); "t
 components account for 80 % of the variation" (Fig. 5).
 
 **Which data this notebook shows.** The motion set (`pdlib/data/sets/motions.toml`: walk,
-walk_slow, walk_fast, run, punch, kick, spin, jump x 5 seeds from the T-pose CNP) and its ablation
+walk_slow, walk_fast, run, punch, kick, crawl, jump x 5 seeds from the T-pose CNP) and its ablation
 (`motions_ablation.toml`) are specified but may not be built yet. When the motion set's manifest
 exists, the `full` profile draws it; until then, and always in `quick`, the same code draws a
 **preview** made of shipped policies (the base policies trained from the T-pose CNP, and walks

@@ -155,7 +155,7 @@ The paper's model is a DiT conditioned on the first 12 principal components of a
 policy between two clusters is sampled at an interpolated condition `(1 - s) c_a + s c_b` (the
 clusters' mean scores), and its path through PCA space bends (Fig. 16), where direct
 interpolation between independently trained walk and fast walk breaks (Fig. 13). Both need the
-`motions` set (walk, walk_slow, walk_fast, run, punch, kick, spin, jump x 5 seeds, from the
+`motions` set (walk, walk_slow, walk_fast, run, punch, kick, crawl, jump x 5 seeds, from the
 T-pose CNP). The full profile waits for the whole set; the quick one runs as soon as two walks and
 two fast walks are built (a smoke run of the same code). Its state now:
 """)
