@@ -429,7 +429,6 @@ class ImitationEnv:
         self._sense_ctrl = np.zeros((N, 1, m0.nu))
         self._ref_of_env = [self._refs[m] for m in self.morphs]
         self._ref_len = np.array([len(r.qpos) for r in self._ref_of_env])  # grid points of each env's table
-        self._all_flat = all(t.is_flat for t in self.terrains)
         distinct = list(dict.fromkeys(self.terrains))  # the ground under each env: one height lookup per distinct terrain
         self._rough = [(t, k) for k, t in enumerate(distinct) if not t.is_flat]
         self._terrain_of_env = np.array([distinct.index(t) for t in self.terrains])
@@ -485,7 +484,7 @@ class ImitationEnv:
         :meth:`Terrain.height_at` per distinct rough terrain (elementwise, so the same numbers as
         one call per env), 0 on flat ground."""
         g = np.zeros(len(env_ids))
-        if self._all_flat:
+        if not self._rough:  # every character on flat ground
             return g
         which = self._terrain_of_env[np.asarray(env_ids, dtype=np.int64)]
         x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
