@@ -71,3 +71,16 @@ def test_measure_path_is_seeded_and_cached(ends, tmp_path, monkeypatch):
     assert [p["per_rollout"] for p in fresh["points"]] == [p["per_rollout"] for p in r1["points"]]  # same seeds
     summ = IP.path_summary(r1)
     assert summ["worst_s"] in (0.0, 1.0) and np.isnan(summ["speed_spearman"])  # two points: no rank correlation
+
+
+def test_the_fine_tuned_set_is_the_first_one_built_in_full():
+    """Figs. 22-23 use the fast walks fine-tuned from the motion set's walk once all are built,
+    else those fine-tuned from base/walk; each set names its own walk and contrast."""
+    from pdlib.policyset.builder import load_spec
+
+    want = next((n for n in IP.FT_SETS if len(IP.set_policies(n)) == len(load_spec(n).jobs)), IP.FT_SET)
+    assert IP.ft_set() == want and list(IP.FT_SETS)[-1] == IP.FT_SET
+    for name, ends in IP.FT_SETS.items():
+        assert {j.cnp for j in load_spec(name).jobs} == {ends["walk"]}  # the walk is the fast walks' CNP
+    with pytest.raises(ValueError, match="unknown fine-tuned set 'nope'"):
+        IP.ft_paths("quick", set_name="nope")

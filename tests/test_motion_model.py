@@ -80,7 +80,7 @@ def test_condition_policy_runs_on_the_interpolated_clock(tiny):
     np.testing.assert_array_equal(mid.theta, again.theta)
 
 
-def test_paths_report_curvature_and_figures(tiny, figdir):
+def test_paths_report_curvature_and_figures(tiny, figdir, monkeypatch):
     root, spec, model = tiny
     from pdlib.policyset.pca import motion_labels
 
@@ -110,8 +110,12 @@ def test_paths_report_curvature_and_figures(tiny, figdir):
     assert chk["worst_fall_rate"] == max(p["fall_rate"] for p in res[0]["points"])
     assert chk["ok"] == (chk["worst_fall_rate"] <= 0.2 and chk["spearman"] >= 0.9) or np.isnan(chk["spearman"])
     assert chk["direct"]["worst_fall_rate"] == max(p["fall_rate"] for p in res[1]["points"])
-    fig, path = MM.fig16(res, pca, ps, labels)
+    line = np.stack([ps.theta[0] + s * (ps.theta[-1] - ps.theta[0]) for s in (0.0, 0.5, 1.0)])
+    fig, path = MM.fig16(res, pca, ps, labels, extra=[("a straight line", line)])
     assert path == figdir / "fig16_pca_paths.png" and path.stat().st_size > 10_000
+    assert any(ln.get_label() == "a straight line" and ln.get_linestyle() == ":" for ln in fig.axes[0].lines)
+    monkeypatch.setattr(IP, "ft_set", lambda: "walk_fast_ft")
+    assert MM.ft_lines() == []  # base/walk's fine-tunings are not drawn in the motion set's PCA
     vids = MM.fig14_video(model, s_values=(0.0, 1.0), seconds=0.3, ddim_steps=4)
     assert [p.name for p in vids] == ["fig14_slow_to_fast.png", "fig14_slow_to_fast.mp4"]
 

@@ -74,23 +74,27 @@ SECONDS = 4.0  # the slider's video
 print("profile:", PROFILE)
 """)
 md(r"""
-## 1 · Three walks and a fast walk
+## 1 · A walk, fast walks fine-tuned from it, and one trained apart
 
-`base/walk` was trained from the T-pose CNP. The `walk_fast_ft` set (spec
-`pdlib/data/sets/walk_fast_ft.toml`) holds the *fast walk* (the walk clip played 1.3x faster, a
-motion type of its own: `walk_fast`) fine-tuned from `base/walk` as its CNP with `lambda = 0.02`.
-`base/walk_scratch` is a walk trained from random weights: the same motion, no shared start.
-Below: how far apart they are in weight space, and the gait of each against its clip's.
+A *fast walk* is the walk clip played 1.3x faster, a motion type of its own (`walk_fast`). Two
+small sets hold fast walks fine-tuned from a walk as their CNP with `lambda = 0.02`:
+`walk_fast_from_set` from the motion set's own `motions/walk-A-s0` (both ends in the motion
+set's PCA), and `walk_fast_ft` from `base/walk`. The first one built in full is used
+(`IP.ft_set()`); beside them, a policy trained apart from that walk (`motions/walk_fast-A-s0`,
+from the same T-pose CNP; or `base/walk_scratch`, from random weights). Below: how far apart
+they are in weight space, and the gait of each clip.
 """)
 code(r"""
-walk, scratch = P.load(P.resolve("base/walk")), P.load(P.resolve("base/walk_scratch"))
-fast = [(job, P.load(f)) for job, f in IP.set_policies(IP.FT_SET)]
+FT = IP.ft_set()
+ENDS = IP.FT_SETS[FT]
+walk, apart = P.load(P.resolve(ENDS["walk"])), P.load(P.resolve(ENDS["apart"]))
+fast = [(job, P.load(f)) for job, f in IP.set_policies(FT)]
 if not fast:
-    raise FileNotFoundError(f"no policy of {IP.FT_SET} is built: pdlib set build {IP.FT_SET} --workers 2")
-print(f"{len(fast)} fine-tuned fast walks built: {', '.join(j for j, _ in fast)}")
-print(f"|theta| of base/walk: {np.linalg.norm(walk.theta):.2f}")
-for name, pol in [("walk_scratch", scratch)] + fast:
-    print(f"  distance base/walk -> {name:18s} {np.linalg.norm(pol.theta - walk.theta):6.2f}")
+    raise FileNotFoundError(f"no policy of {FT} is built: pdlib set build {FT} --workers 2")
+print(f"set {FT}: {len(fast)} fast walks fine-tuned from {ENDS['walk']}: {', '.join(j for j, _ in fast)}")
+print(f"|theta| of {ENDS['walk']}: {np.linalg.norm(walk.theta):.2f}")
+for name, pol in [(ENDS["apart"] + " (trained apart)", apart)] + fast:
+    print(f"  distance {ENDS['walk']} -> {name:44s} {np.linalg.norm(pol.theta - walk.theta):6.2f}")
 for motion in ("walk", "walk_fast"):
     g = gait.clip_gait(motion)
     print(f"clip {motion:9s}: {g['forward_speed']:.2f} m/s, {g['step_frequency']:.2f} steps/s")
@@ -124,7 +128,7 @@ code(r"""
 from ipywidgets import Dropdown, FloatSlider
 
 PAIRS = {f"walk -> {job}": pol for job, pol in fast}
-PAIRS["walk -> walk_scratch (trained apart)"] = scratch
+PAIRS[ENDS["apart_label"]] = apart
 
 def view(pair, s):
     t0 = time.perf_counter()
@@ -223,8 +227,8 @@ md(r"""
 ## What we found
 
 * Read §2's printout: the fine-tuned pair and the pair trained apart, at every s.
-* A fast walk fine-tuned from the walk stays within a few units of it (§1), a walk trained from
-  scratch is several times farther.
+* A fast walk fine-tuned from the walk stays within a few units of it (§1), a policy trained
+  apart from it is several times farther.
 * The motion-combination model (condition interpolation, Figs. 13-16): §5, once the motion set
   is built; until then it says how far the build is.
 

@@ -288,7 +288,18 @@ def plot_paths(results: list[dict], name: str = "fig13_14_interpolation"):
 # Figs. 22-23: the walk and a fast walk fine-tuned from it (pdlib reproduce --only fig22_23)
 ####################################################################################################
 
+FT_SETS = {
+    "walk_fast_from_set": dict(walk="motions/walk-A-s0", apart="motions/walk_fast-A-s0", apart_motion="walk_fast",
+                               apart_label="walk -> motions' walk_fast (trained apart, same T-pose CNP)"),
+    "walk_fast_ft": dict(walk="base/walk", apart="base/walk_scratch", apart_motion="walk",
+                         apart_label="walk -> walk_scratch (trained apart)"),
+}  # fmt: skip
+"""The sets of fast walks fine-tuned from a walk, in order of preference, each with its walk (the
+left-hand end, s = 0) and the contrast: a policy trained apart from that walk. The first is
+fine-tuned from the motion set's own walk (both ends in the motion set's PCA, Figs. 16 and 22);
+the second from ``base/walk``, which the motion set does not hold."""
 FT_SET = "walk_fast_ft"
+"""the set of Figs. 22-23 until :data:`FT_SETS`' first is built (:func:`ft_set`)"""
 FT_REPORT = "fig22_23_interpolation.json"
 FT_MAX_FALLS = 0.20
 """the issue's figure: direct interpolation between a walk and its fine-tuned fast walk stays at
@@ -306,22 +317,39 @@ def set_policies(set_name: str) -> list[tuple[str, str]]:
             if j.name in man["jobs"] and (folder / man["jobs"][j.name]["file"]).is_file()]  # fmt: skip
 
 
-def ft_paths(profile: str | None = None, cache=None, progress: bool = True, seeds: int | None = None) -> list[dict]:
-    """Direct interpolation from ``base/walk`` (s = 0) to each built fast walk of
-    :data:`FT_SET` (s = 1, fine-tuned from base/walk), and for contrast to ``base/walk_scratch``,
-    a walk trained from scratch (no shared CNP). ``seeds``: how many of the set's policies
-    (default all built; quick: 1). FileNotFoundError naming the build command when none is built."""
+def ft_set() -> str:
+    """The first of :data:`FT_SETS` whose every job is built (its manifest complete), else
+    :data:`FT_SET`."""
+    from pdlib.policyset.builder import load_spec
+
+    for name in FT_SETS:
+        if len(set_policies(name)) == len(load_spec(name).jobs):
+            return name
+    return FT_SET
+
+
+def ft_paths(profile: str | None = None, cache=None, progress: bool = True, seeds: int | None = None,
+             set_name: str | None = None) -> list[dict]:  # fmt: skip
+    """Direct interpolation from the walk of ``set_name`` (one of :data:`FT_SETS`; default
+    :func:`ft_set`) at s = 0 to each of its built fast walks (s = 1, fine-tuned from that walk),
+    and for contrast to a policy trained apart from the walk (no shared fine-tuning). ``seeds``:
+    how many of the set's policies (default all built; quick: 1). FileNotFoundError naming the
+    build command when none is built."""
     from pdlib.rl import policy as P
 
     profile = get_profile(profile)
     cfg = PathConfig.for_profile(profile)
-    built = set_policies(FT_SET)
+    set_name = set_name or ft_set()
+    if set_name not in FT_SETS:
+        raise ValueError(f"unknown fine-tuned set {set_name!r}: use one of {sorted(FT_SETS)}")
+    ends_of = FT_SETS[set_name]
+    built = set_policies(set_name)
     if not built:
-        raise FileNotFoundError(f"no policy of the set {FT_SET} is built yet: pdlib set build {FT_SET} --workers 2")
+        raise FileNotFoundError(f"no policy of the set {set_name} is built yet: pdlib set build {set_name} --workers 2")
     built = built[: seeds or (1 if profile == "quick" else len(built))]
-    walk = P.load(P.resolve("base/walk"))
+    walk = P.load(P.resolve(ends_of["walk"]))
     ends = [(f"walk -> {job} (fine-tuned from it)", P.load(f), "walk_fast") for job, f in built]
-    ends.append(("walk -> walk_scratch (trained apart)", P.load(P.resolve("base/walk_scratch")), "walk"))
+    ends.append((ends_of["apart_label"], P.load(P.resolve(ends_of["apart"])), ends_of["apart_motion"]))
     out = []
     for label, b, motion_b in ends:
         key = dict(a=policy_id(walk), b=policy_id(b))
@@ -350,10 +378,11 @@ def make_fig22_23(profile: str) -> list[Path]:
     from pdlib.config import atomic_path, figures_dir
     from pdlib.figures.morphology import runs_dir
 
-    paths = ft_paths(profile, cache=runs_dir() / "interpolation")
+    name = ft_set()
+    paths = ft_paths(profile, cache=runs_dir() / "interpolation", set_name=name)
     fig, png = plot_paths(paths, "fig22_23_interpolation")
     plt.close(fig)
-    rep = ft_report(paths)
+    rep = dict(set=name, walk=FT_SETS[name]["walk"], **ft_report(paths))
     out = figures_dir() / FT_REPORT
     with atomic_path(out) as tmp:
         tmp.write_text(json.dumps(rep, indent=1))
@@ -376,4 +405,5 @@ def measured_fig22_23() -> str:
     rep = json.loads(path.read_text())
     parts = [f"{r['label']}: worst {100 * r['max_fall_rate']:.0f} % at s = {r['worst_s']:g}" for r in rep["paths"]]
     s = rep["settings"]
-    return f"{s['rollouts']} rollouts of {s['seconds']:g} s per point; " + "; ".join(parts)
+    src = f"fast walks of {rep['set']} from {rep['walk']}; " if "set" in rep else ""
+    return src + f"{s['rollouts']} rollouts of {s['seconds']:g} s per point; " + "; ".join(parts)

@@ -173,9 +173,26 @@ def curvature(result: dict, pca) -> dict:
     return dict(pca2=path_curvature(pca.project(th, 2)), theta=path_curvature(th))
 
 
-def fig16(results: list[dict], pca, ps, labels, name: str = "fig16_pca_paths"):
+def ft_lines(points: int = 11) -> list[tuple[str, np.ndarray]]:
+    """Fig. 22's paths, for :func:`fig16`: ``[(label, thetas (points, D))]`` of the direct
+    interpolation from the motion set's walk to each fast walk fine-tuned from it
+    (``walk_fast_from_set``), once that set is built in full; else ``[]`` (the other fine-tuned set
+    starts from ``base/walk``, which is not in the motion set's PCA)."""
+    from pdlib.diffusion.interpolate import interpolation_grid, lerp
+    from pdlib.rl import policy as P
+
+    if IP.ft_set() != "walk_fast_from_set":
+        return []
+    walk = P.load(P.resolve(IP.FT_SETS["walk_fast_from_set"]["walk"])).theta
+    return [(f"walk -> {job} (fine-tuned from it; direct)",
+             np.stack([lerp(walk, P.load(f).theta, s) for s in interpolation_grid(points)]))
+            for job, f in IP.set_policies("walk_fast_from_set")]  # fmt: skip
+
+
+def fig16(results: list[dict], pca, ps, labels, name: str = "fig16_pca_paths", extra=()):
     """The set's policies in its 2-D PCA coloured by motion, and every path through it (generated:
-    solid, direct: dashed), with each path's length over chord in the legend."""
+    solid, direct: dashed), with each path's length over chord in the legend; ``extra``:
+    ``[(label, thetas)]`` of more paths, dotted (:func:`ft_lines`, Fig. 22)."""
     import matplotlib.pyplot as plt
 
     from pdlib.figures import plots
@@ -192,6 +209,9 @@ def fig16(results: list[dict], pca, ps, labels, name: str = "fig16_pca_paths"):
         c = curvature(r, pca)["pca2"]["length_over_chord"]
         ax.plot(p[:, 0], p[:, 1], "-" if r["method"] == "condition" else "--", marker="o", ms=2.5, lw=1.2,
                 label=f"{r['label']} (length/chord {c:.2f})")  # fmt: skip
+    for label, th in extra:
+        p = pca.project(np.asarray(th, np.float64), 2)
+        ax.plot(p[:, 0], p[:, 1], ":", marker="o", ms=2.0, lw=1.2, label=label)
     ax.set_xlabel(f"PC1 ({100 * pca.explained_variance_ratio[0]:.0f} %)")
     ax.set_ylabel(f"PC2 ({100 * pca.explained_variance_ratio[1]:.0f} %)")
     ax.legend(fontsize=6, loc="best")
@@ -283,7 +303,7 @@ def make_fig13_16(profile: str) -> list[Path]:
     fig, png = IP.plot_paths(res, "fig13_14_interpolation")
     plt.close(fig)
     pca, ps, labels = set_pca()
-    fig, png16 = fig16(res, pca, ps, labels)
+    fig, png16 = fig16(res, pca, ps, labels, extra=ft_lines())
     plt.close(fig)
     rep = report(res, pca)
     out = figures_dir() / REPORT
