@@ -354,6 +354,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
     gen = torch.Generator().manual_seed(cfg.seed + 1)
 
     run_config = _run_config(env_cfg, cfg, obs_dim, cnp)
+    obs = None
     if resume and ckpt_path.is_file():
         ck = torch.load(ckpt_path, weights_only=False)
         _check_resume(ck.get("run_config"), run_config, out)
@@ -374,13 +375,11 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             obs = env.load_state_dict(ck["env"])
             gen.set_state(ck["gen_state"])
             ep_len = np.asarray(ck["ep_len"], dtype=float).copy()
-        else:  # an older checkpoint (before 2026-12-17): restart the characters from reseeded generators
+        else:  # an older checkpoint (before 2026-12-17): reseeded generators, the characters restart below
             env.rng = np.random.default_rng(ck["env_rng_seed"])
             gen.manual_seed(int(ck["gen_seed"]))
-            obs = env.reset(seed=cfg.seed + 7919 * st.iteration)
-            ep_len = np.zeros(cfg.num_envs)
         st.resumes.append(dict(iteration=st.iteration, exact=exact))
-    else:
+    if obs is None:  # a new run, or an older checkpoint: every character starts afresh
         obs = env.reset(seed=cfg.seed + 7919 * st.iteration)
         ep_len = np.zeros(cfg.num_envs)
     T, N = cfg.horizon, cfg.num_envs
@@ -526,11 +525,11 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             bar.update(T * N)
             bar.set_postfix(rew=row["mean_reward"], ep_len=row["episode_len"], refresh=False)
         if st.iteration % cfg.checkpoint_every == 0 or st.samples >= cfg.samples or st.wall_s >= cfg.max_wall_s:
-            # the checkpoint first: it holds the log too, so a kill between the two writes leaves
+            # the two seeds are what an older checkpoint resumed from; they are still drawn (and
+            # kept), so that a run that is never interrupted gives the same policy as before.
+            # The checkpoint first: it holds the log too, so a kill between the two writes leaves
             # log.csv one row behind (or with a torn last row: rewritten on resume), never ahead
             # of what resumes
-            # the two seeds are what an older checkpoint resumed from; they are still drawn
-            # (and kept), so that a run that is never interrupted gives the same policy as before
             env_rng_seed = int(env.rng.integers(2**62))
             gen_seed = int(torch.randint(2**62, (1,), generator=gen))
             _atomic_torch_save(dict(actor=actor.state_dict(), critic=critic.state_dict(), opt_pi=opt_pi.state_dict(),
