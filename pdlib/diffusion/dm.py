@@ -88,7 +88,8 @@ class TrainConfig:
 
     @classmethod
     def for_profile(cls, profile: str, **overrides) -> "TrainConfig":
-        """``quick``: the tiny model for a few seconds; ``full``: ``small`` until validation plateaus."""
+        """``quick``: the tiny model, 150 steps (11 s on 11 motion policies of D = 33,980, one core);
+        ``full``: ``small`` until validation plateaus."""
         if profile == "quick":
             base = dict(size="tiny", steps=150, batch_size=8, val_every=25, ckpt_every=150, lr_warmup=20)
         elif profile == "full":
