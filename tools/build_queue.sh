@@ -6,7 +6,7 @@
 set -u
 cd "$(dirname "$0")/.." || exit 1
 mkdir -p runs
-for s in walk_morph walk_fast_ft walk_terrain motions walk_fast_from_set motions_ablation; do
+for s in walk_morph walk_fast_ft walk_terrain walk_fast_from_set motions motions_ablation; do
   echo "$(date -u +%FT%TZ) building $s"
   pdlib set build "$s" --workers 2 --no-progress > "runs/${s}_build.log" 2>&1 || { echo "$s failed: see runs/${s}_build.log"; exit 1; }
 done
