@@ -53,6 +53,8 @@ def tiny(tmp_path_factory):
 def test_the_model_is_conditioned_on_pca_scores_and_knows_the_cluster_centres(tiny):
     _, _, model = tiny
     assert model.condition.kind == "pca" and 1 <= model.condition.k <= 12
+    # every policy trains it (paper Table 1: validation N/A): k = N - 1 components of 6 policies
+    assert len(model.train_set) == 6 and model.val_set is None and model.condition.k == 5
     from pdlib.policyset.pca import motion_labels
 
     labels = motion_labels(model.train_set)
@@ -66,11 +68,6 @@ def test_the_model_is_conditioned_on_pca_scores_and_knows_the_cluster_centres(ti
 
 def test_condition_policy_runs_on_the_interpolated_clock(tiny):
     _, _, model = tiny
-    from pdlib.policyset.pca import motion_labels
-
-    have = set(motion_labels(model.train_set))
-    if not {"walk", "walk_fast"} <= have:
-        pytest.skip("the validation split took a whole cluster")
     mid = MM.condition_policy(model, "walk", "walk_fast", 0.5, ddim_steps=4)
     assert mid.motion == "walk@1.15x" and mid.meta["generated"]["s"] == 0.5
     assert mid.meta["generated"]["method"] == "condition_interpolation" and np.isfinite(mid.theta).all()
@@ -82,10 +79,6 @@ def test_condition_policy_runs_on_the_interpolated_clock(tiny):
 
 def test_paths_report_curvature_and_figures(tiny, figdir, monkeypatch):
     root, spec, model = tiny
-    from pdlib.policyset.pca import motion_labels
-
-    if not {"walk", "walk_fast"} <= set(motion_labels(model.train_set)):
-        pytest.skip("the validation split took a whole cluster")
     import pdlib.figures.interpolation as ipm
 
     cfg = IP.PathConfig(points=3, rollouts=2, seconds=1.0)

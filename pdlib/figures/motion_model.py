@@ -40,6 +40,17 @@ speed rises with s (Spearman >= 0.9)"""
 REPORT = "fig13_16_motion_model.json"
 
 
+TRAIN = dict(val_fraction=0.0)
+"""the motion model's settings in both profiles: every policy trains it (paper Table 1, "12 Motions
+Comb.": validation N/A). Its job is to reproduce each policy at its own condition and to be
+sampled between them, and a held-out policy would take a cluster's only seed in a small set"""
+TRAIN_FULL = dict(steps=5000, plateau_patience=0)
+"""the full profile's budget: a fixed 5000 steps. Measured on 11 motion policies (session 14, see
+docs/diffusion-notes.md): stopped at the validation plateau (step 1700), the samples at the
+training policies' own conditions were 0.9-1.65 away from them and fell in 6-100 % of rollouts;
+at step 4400, 0.10-0.15 away and 0-6 %, as the policies themselves"""
+
+
 def model_dir(profile: str) -> Path:
     """``runs/dm_motions_<profile>``: where the motion model is kept."""
     return MO.runs_dir() / f"dm_{MOTION_SET}_{profile}"
@@ -49,8 +60,9 @@ def motion_model(profile: str | None = None, set_name=MOTION_SET, out_dir=None, 
                  progress: bool = True, log=print, **overrides):  # fmt: skip
     """The DiT on the motion set conditioned on ``pca_k`` principal components of theta (paper:
     12; fewer when the set has fewer policies than 13), trained or loaded as
-    :func:`pdlib.figures.morphology.train_or_load` does. ``quick``: the tiny DiT and two policies
-    per motion; ``full``: the small DiT on every policy of the set."""
+    :func:`pdlib.figures.morphology.train_or_load` does, on every policy (:data:`TRAIN`).
+    ``quick``: the tiny DiT and two policies per motion; ``full``: the small DiT on every policy of
+    the set for :data:`TRAIN_FULL`'s steps."""
     from pdlib.diffusion import dm
     from pdlib.policyset import dataset as policyset
     from pdlib.policyset.pca import motion_labels
@@ -64,9 +76,11 @@ def motion_model(profile: str | None = None, set_name=MOTION_SET, out_dir=None, 
                 seen[m] = seen.get(m, 0) + 1
                 keep.append(i)
         ps = ps.subset(keep)
-    n_train = len(ps) - max(1, int(round(0.1 * len(ps)))) if len(ps) > 2 else len(ps)
-    k = min(12, max(1, n_train - 1))
-    cfg = dm.TrainConfig.for_profile(profile, cond="pca", pca_k=overrides.pop("pca_k", k), **overrides)
+    settings = dict(cond="pca", pca_k=min(12, max(1, len(ps) - 1)), **TRAIN)
+    if profile == "full":
+        settings.update(TRAIN_FULL)
+    settings.update(overrides)
+    cfg = dm.TrainConfig.for_profile(profile, **settings)
     return MO.train_or_load(ps, cfg, out_dir, retrain=retrain, progress=progress, log=log)
 
 
