@@ -113,16 +113,19 @@ def test_eval_on_rough_ground(capsys):
 
 
 def test_a_figure_waits_for_its_set_and_says_how_to_build_it(monkeypatch, capsys, figdir):
-    from pdlib.figures import reproduce
+    from pdlib.figures import pca_figures, reproduce
+    from pdlib.policyset import builder
 
     built = {"n": (3, 40, {"walk": 2, "walk_fast": 1})}
-    monkeypatch.setattr(reproduce, "_set_jobs_built", lambda name: built["n"])
+    monkeypatch.setattr(builder, "built_jobs", lambda name: built["n"])
     check = reproduce.waits_for_set("motions", {"walk": 2, "walk_fast": 2})
     assert "3 of 40" in check("quick") and "pdlib set build motions" in check("full")
     built["n"] = (4, 40, {"walk": 2, "walk_fast": 2})
     assert check("quick") is None and check("full") is not None  # the full profile needs the whole set
+    assert not pca_figures.set_built("motions")  # notebook 01 keeps its preview until the set is complete
     built["n"] = (40, 40, {})
     assert check("full") is None and reproduce.waits_for_set("x", 41)("quick") is not None
+    assert pca_figures.set_built("motions") == pca_figures.set_started("motions")
     fig = reproduce.Figure(lambda p: pytest.fail("made although its set is missing"), "Fig. X", "claim",
                            waits_for=lambda p: "the set x has 0 of 2 policies built (pdlib set build x)")  # fmt: skip
     monkeypatch.setitem(reproduce.FIGURES, "figx", fig)

@@ -301,6 +301,6 @@ def test_a_built_set_becomes_an_arm_and_an_unbuilt_one_says_so():
     assert set(arm.cnps) == {"base/walk"} and np.allclose(PC.distance_to_cnp(wm, arm.cnps[0])[:1],
                                                           PC.distance_to_cnp(wm.theta[:1], "base/walk"))  # fmt: skip
     assert F._cnp_name("tpose") == "base/tpose" and F._cnp_name("none") is None
-    if not F.set_built("motions"):
+    if not F.set_started("motions"):
         with pytest.raises(FileNotFoundError, match="pdlib set build motions"):
             F.pca_data("quick", "motions")

@@ -72,10 +72,20 @@ def _cnp_name(v) -> str | None:
     return v if "/" in v or v.endswith(".policy") else f"base/{v}"
 
 
-def set_built(name: str) -> bool:
+def set_started(name: str) -> bool:
+    """Whether the shipped set has a manifest (one job or more built)."""
     from pdlib.config import data_dir
 
     return (data_dir() / "policies" / name / "manifest.json").is_file()
+
+
+def set_built(name: str) -> bool:
+    """Whether every job of the shipped set's spec is built (a half-built set is not the figure's
+    data: the preview stays until then)."""
+    from pdlib.policyset.builder import built_jobs
+
+    done, total, _ = built_jobs(name)
+    return set_started(name) and done == total
 
 
 def _quality_of(meta: dict) -> dict:
@@ -102,9 +112,10 @@ def _set_arm(key: str, title: str, ps, cnp) -> Arm:
 
 
 def pca_data(profile: str | None = None, source: str = "auto") -> PCAData:
-    """The arms to draw: ``source`` ``"motions"`` (the motion set and its ablation; an error if
-    not built), ``"preview"`` (shipped policies), or ``"auto"`` (the motion set when it is built
-    and the profile is full, else the preview)."""
+    """The arms to draw: ``source`` ``"motions"`` (the motion set as far as it is built, and its
+    ablation once complete; an error if no policy is built), ``"preview"`` (shipped policies), or
+    ``"auto"`` (the motion set when every job is built and the profile is full, else the
+    preview)."""
     from pdlib.config import get_profile
     from pdlib.policyset import dataset
     from pdlib.rl import policy as P
@@ -124,7 +135,11 @@ def pca_data(profile: str | None = None, source: str = "auto") -> PCAData:
             if b:
                 arms["b"] = _set_arm("b", "(b) T-pose start, lambda 0", ab.subset(b), "base/tpose")
         n = sum(len(x.ps) for x in arms.values())
-        src = "the motion set" + (" and its ablation" if len(arms) > 1 else " (ablation not built yet)")
+        from pdlib.policyset.builder import built_jobs
+
+        done, total, _ = built_jobs("motions")
+        src = "the motion set" + ("" if done == total else f" ({done} of {total} built)")
+        src += " and its ablation" if len(arms) > 1 else " (ablation not built yet)"
         return PCAData(arms, False, f"{src}: {n} policies")
     base = P.shipped_policies_dir() / "base"
     wm = P.shipped_policies_dir() / "walk_morph"

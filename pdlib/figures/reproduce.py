@@ -311,25 +311,14 @@ class Figure:
         return self.waits_for(profile) if self.waits_for is not None else None
 
 
-def _set_jobs_built(set_name: str) -> tuple[int, int, dict]:
-    """(jobs built, jobs in the spec, {motion: built}) of a shipped set."""
-    from collections import Counter
-
-    from pdlib.policyset.builder import load_spec, read_manifest
-
-    spec = load_spec(set_name)
-    folder = spec.default_out()
-    man = read_manifest(folder, spec) if (folder / "manifest.json").is_file() else {"jobs": {}}
-    done = [j for j in spec.jobs if j.name in man["jobs"]]
-    return len(done), len(spec.jobs), dict(Counter(j.motion for j in done))
-
-
 def waits_for_set(set_name: str, quick_needs: dict | int = 1):
     """A :attr:`Figure.waits_for` for a figure made from ``set_name``: the full profile needs every
     job of the set; the quick one ``quick_needs`` jobs (a number) or that many per motion (a dict)."""
 
     def check(profile: str) -> str | None:
-        done, total, per_motion = _set_jobs_built(set_name)
+        from pdlib.policyset.builder import built_jobs
+
+        done, total, per_motion = built_jobs(set_name)
         if profile == "full":
             ok = done == total
         elif isinstance(quick_needs, dict):

@@ -325,6 +325,18 @@ def read_manifest(out: str | Path, spec: SetSpec | None = None) -> dict:
     return man
 
 
+def built_jobs(name_or_path: str | Path) -> tuple[int, int, dict[str, int]]:
+    """``(jobs built, jobs in the spec, {motion: jobs built})`` of a set in its default folder
+    (the shipped sets: ``pdlib/data/policies/<name>``); ``(0, total, {})`` before its first job."""
+    from collections import Counter
+
+    spec = load_spec(name_or_path)
+    folder = spec.default_out()
+    man = read_manifest(folder, spec) if (folder / "manifest.json").is_file() else {"jobs": {}}
+    done = [j for j in spec.jobs if j.name in man["jobs"]]
+    return len(done), len(spec.jobs), dict(Counter(j.motion for j in done))
+
+
 def check_manifest(man: dict, out: str | Path) -> None:
     """Every finished job's file is present and has the SHA-256 the manifest recorded."""
     from pdlib.rl.policy import file_sha256
