@@ -85,7 +85,7 @@ def set_built(name: str) -> bool:
     from pdlib.policyset.builder import built_jobs
 
     done, total, _ = built_jobs(name)
-    return set_started(name) and done == total
+    return done == total
 
 
 def _quality_of(meta: dict) -> dict:
@@ -117,7 +117,7 @@ def pca_data(profile: str | None = None, source: str = "auto") -> PCAData:
     ``"auto"`` (the motion set when every job is built and the profile is full, else the
     preview)."""
     from pdlib.config import get_profile
-    from pdlib.policyset import dataset
+    from pdlib.policyset import builder, dataset
     from pdlib.rl import policy as P
 
     profile = get_profile(profile)
@@ -135,10 +135,8 @@ def pca_data(profile: str | None = None, source: str = "auto") -> PCAData:
             if b:
                 arms["b"] = _set_arm("b", "(b) T-pose start, lambda 0", ab.subset(b), "base/tpose")
         n = sum(len(x.ps) for x in arms.values())
-        from pdlib.policyset.builder import built_jobs
-
-        done, total, _ = built_jobs("motions")
-        src = "the motion set" + ("" if done == total else f" ({done} of {total} built)")
+        total = len(builder.load_spec("motions").jobs)
+        src = "the motion set" + ("" if len(c) == total else f" ({len(c)} of {total} built)")
         src += " and its ablation" if len(arms) > 1 else " (ablation not built yet)"
         return PCAData(arms, False, f"{src}: {n} policies")
     base = P.shipped_policies_dir() / "base"
