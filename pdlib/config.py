@@ -8,6 +8,7 @@ profile (the reproduction). Choose with the environment variable ``PDLIB_PROFILE
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 from pathlib import Path
 
@@ -78,6 +79,20 @@ def code_version() -> str:
     except (OSError, subprocess.SubprocessError):
         rev = ""
     return f"pdlib {__version__}" + (f" ({rev})" if rev else "")
+
+
+@functools.lru_cache(maxsize=1)
+def software_versions() -> dict:
+    """What made a file, as policy files record it (``made_with``): :func:`code_version` and the
+    versions of Python, NumPy, PyTorch and MuJoCo. Read once per process."""
+    import platform
+
+    import mujoco
+    import numpy
+    import torch
+
+    return {"code": code_version(), "python": platform.python_version(), "numpy": numpy.__version__,
+            "torch": torch.__version__, "mujoco": mujoco.__version__}  # fmt: skip
 
 
 def dataclass_fields(module: str, cls: str) -> dict[str, tuple[object, str]]:

@@ -75,6 +75,7 @@ def test_dm_sample_writes_a_policy_that_eval_and_render_run(model_dir, tmp_path,
     assert g["ddim_steps"] == 4 and g["seed"] == 3 and g["method"] == "diffusion" and g["body"] == "A+3D"
     assert g["condition"]["height"] == pytest.approx(C.get_morphology("A+3D").height)
     assert g["condition"]["depth"] == 0.0 and g["template"]["job"]
+    assert m["made_with"]["code"].startswith("pdlib ") and m["made_with"]["torch"]  # the sampler's, not the template's
     # the same call gives the same policy; another seed another
     again = generate.sample_policy(model_dir, "A+3D", seed=3, ddim_steps=4)
     np.testing.assert_array_equal(again.theta, pol.theta)

@@ -117,6 +117,7 @@ def test_every_metadata_bit_flip_of_a_shipped_policy_is_caught():
     (lambda m: m.update(num_params=1), "'num_params'"),
     (lambda m: m.update(arrays=[["theta", 5]]), "'arrays'"),
     (lambda m: m.update(cnp_lambda=-0.02), "'cnp_lambda'"),
+    (lambda m: m.update(made_with={"torch": 2.13}), "'made_with'"),
 ])  # fmt: skip
 def test_malformed_metadata_raises_a_policy_file_error_naming_the_field(edit, field):
     raw = P.resolve("base/walk").read_bytes()

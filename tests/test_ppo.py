@@ -127,6 +127,12 @@ def test_two_iteration_smoke(tmp_path):
     assert [r["iteration"] for r in log] == [1, 2] and pol.meta["samples"] == 256
     assert [r["diverged"] for r in log] == [0, 0]  # characters whose simulation blew up, per iteration
     assert np.isfinite(pol.theta).all()
+    import mujoco
+    import torch
+
+    made = pol.meta["made_with"]  # which code and libraries trained it
+    assert made["torch"] == torch.__version__ and made["mujoco"] == mujoco.__version__
+    assert made["numpy"] == np.__version__ and made["code"].startswith("pdlib ")
     # fine-tune from it as CNP: the actor starts at theta_cnp, the CNP term is active
     walk_cfg = EnvConfig(motion="walk", fall_height=0.25, max_root_drift=0.75, max_pose_error=0.4,
                          max_trunk_drop=0.4)  # training-only terminations

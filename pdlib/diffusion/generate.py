@@ -96,6 +96,7 @@ def sample_policy(model, morph, terrain=None, seed: int = 0, ddim_steps: int = 5
 def write(path, pol) -> Path:
     """Save a generated :class:`~pdlib.rl.policy.Policy` as a policy file (atomically); its
     ``name`` becomes the file's stem. Returns the path."""
+    from pdlib.config import software_versions
     from pdlib.rl import policy as P
 
     path = Path(path)
@@ -103,6 +104,7 @@ def write(path, pol) -> Path:
         raise ValueError(f"{path}: a policy file's name ends in .policy")
     meta = {k: v for k, v in pol.meta.items() if k not in ("format_version",)}
     meta["name"] = path.stem
+    meta["made_with"] = software_versions()  # the code that sampled it, not the training policies'
     path.parent.mkdir(parents=True, exist_ok=True)
     return P.save(path, pol.actor, meta)
 

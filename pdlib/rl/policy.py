@@ -310,6 +310,11 @@ def _resumes(v) -> str | None:
     return None if ok else "a list of {iteration: integer >= 0, exact: true/false}"
 
 
+def _made_with(v) -> str | None:
+    ok = isinstance(v, dict) and all(isinstance(k, str) and isinstance(x, str) for k, x in v.items())
+    return None if ok else "an object of strings (code, python, numpy, torch, mujoco)"
+
+
 # key -> (required, check(value) -> None if valid, else what it must be)
 META_SCHEMA: dict = {
     "format_version": (True, _pos_int), "pdlib_version": (False, _str),
@@ -327,10 +332,13 @@ META_SCHEMA: dict = {
     "cpu_s": (False, _nonneg_num), "resumes": (False, _resumes),
     "ppo": (False, _dict), "last_log": (False, _dict), "metrics": (False, _dict),
     "recipe": (False, _dict), "set": (False, _dict), "generated": (False, _dict), "extra": (False, _dict),
+    "made_with": (False, _made_with),
 }  # fmt: skip
 """Every key a policy file's metadata may hold. ``recipe``: the training options that made it
 (``pdlib train --recipe``); ``set``: its set and job; ``generated``: how a diffusion model sampled
-it; ``extra``: anything else a caller stores."""
+it; ``extra``: anything else a caller stores; ``made_with``: the code (commit) and the versions of
+Python, NumPy, PyTorch and MuJoCo that trained or generated it (files from before session 15 lack
+it)."""
 
 
 def validate_meta(meta, where: str = "policy file") -> dict:

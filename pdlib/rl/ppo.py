@@ -38,7 +38,7 @@ import torch
 from torch import nn
 
 from pdlib.rl import policy as P
-from pdlib.config import atomic_path
+from pdlib.config import atomic_path, software_versions
 from pdlib.sim.env import DEFAULT_HEADING, LEGACY_HEADING, EnvConfig, ImitationEnv
 
 ####################################################################################################
@@ -590,7 +590,7 @@ def _save_policy(path, actor, env_cfg: EnvConfig, cfg: PPOConfig, st: TrainState
         seed=cfg.seed, samples=st.samples, iterations=st.iteration, wall_s=round(st.wall_s, 1),
         cpu_s=round(st.cpu_s, 1), resumes=list(st.resumes),
         ppo={k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},
-        last_log=st.log[-1] if st.log else {},
+        last_log=st.log[-1] if st.log else {}, made_with=software_versions(),
     )  # fmt: skip
     meta.update(extra or {})
     P.save(path, actor, meta)
