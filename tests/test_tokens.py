@@ -174,3 +174,27 @@ def test_pca_condition_is_fitted_on_theta_and_stored():
     assert np.array_equal(again.encode(ps), c)
     with pytest.raises(ValueError, match="lower k"):
         PCACondition(30).fit(ps)
+
+
+def test_pca_condition_by_motion_gives_every_policy_its_motions_mean_scores():
+    from pdlib.policyset.pca import motion_labels
+
+    ps = synthetic_policy_set(24, cond_kind="motion", seed=0)
+    labels = motion_labels(ps)
+    by_policy, by_motion = PCACondition(6).fit(ps), PCACondition(6, by="motion").fit(ps)
+    raw = by_policy.scores(ps.theta)  # the same PCA either way
+    assert np.array_equal(raw, by_motion.scores(ps.theta))
+    c = by_motion.encode(ps)
+    for m in set(labels):
+        rows = [i for i, x in enumerate(labels) if x == m]
+        assert np.allclose(by_motion.centroids[m], raw[rows].mean(0))  # the cluster's centre
+        assert np.allclose(c[rows], by_motion.encode_raw(raw[rows].mean(0)[None]), atol=1e-6)
+    assert len(np.unique(c, axis=0)) == len(set(labels))  # one condition per motion
+    assert np.allclose(c.min(0), -1, atol=1e-6) and np.allclose(c.max(0), 1, atol=1e-6)  # over the centroids
+    again = condition_from_state(by_motion.state())
+    assert again.by == "motion" and np.array_equal(again.encode(ps), c)
+    old = by_policy.state()  # a checkpoint from before "by": by policy
+    del old["by"], old["centroids"]
+    assert condition_from_state(old).by == "policy"
+    with pytest.raises(ValueError, match="'policy' or 'motion'"):
+        PCACondition(6, by="seed")

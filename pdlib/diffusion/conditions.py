@@ -21,7 +21,10 @@ import numpy as np
 import torch
 
 from pdlib.policyset.dataset import PolicySet
-from pdlib.policyset.pca import fit_pca
+from pdlib.policyset.pca import fit_pca, motion_labels
+
+PCA_BY = ("policy", "motion")
+"""what a PCA condition conditions each training policy on: its own scores, or its motion's mean"""
 
 CondEncoding = Literal["scalar", "onehot", "pca", "none"]
 
@@ -144,15 +147,24 @@ class PCACondition:
     use it too) on the raw (unnormalised) ``theta`` of the training set; the scores are then
     min-max normalised to ``[-1, 1]``. ``explained_variance_ratio`` is Fig. 5's curve (the first
     ``k`` components' fractions of the set's total variance).
+
+    ``by``: what a training policy is conditioned on. ``"policy"``: its own scores, so the model
+    learns one point per policy. ``"motion"``: the mean scores of its motion's policies (the
+    cluster's centre, :attr:`centroids`), so that the motion label becomes a continuous code
+    (the paper's "latent representation as a condition label", Sec. 3.3) and the seeds of one
+    motion are the model's spread at that code rather than points of their own.
     """
 
     kind = "pca"
 
-    def __init__(self, k: int = 12):
+    def __init__(self, k: int = 12, by: str = "policy"):
         if k < 1:
             raise ValueError(f"k must be >= 1 principal components, got {k}")
-        self.k = k
+        if by not in PCA_BY:
+            raise ValueError(f"a PCA condition is by {' or '.join(map(repr, PCA_BY))}, got {by!r}")
+        self.k, self.by = k, by
         self.mean = self.components = self.lo = self.hi = self.explained_variance_ratio = None
+        self.centroids: dict[str, np.ndarray] = {}
 
     @property
     def dim(self) -> int:
@@ -169,7 +181,12 @@ class PCACondition:
         pca = fit_pca(ps, self.k)
         self.mean, self.components = pca.mean, pca.components  # (D,), (k, D)
         self.explained_variance_ratio = pca.explained_variance_ratio
-        self.lo, self.hi = _minmax_fit(self.scores(ps.theta))
+        raw = self.scores(ps.theta)
+        if self.by == "motion":
+            labels = motion_labels(ps)
+            self.centroids = {m: raw[[i for i, x in enumerate(labels) if x == m]].mean(0) for m in dict.fromkeys(labels)}
+            raw = np.stack(list(self.centroids.values()))
+        self.lo, self.hi = _minmax_fit(raw)
         return self
 
     def scores(self, theta) -> np.ndarray:
@@ -187,17 +204,26 @@ class PCACondition:
         return (2.0 * (raw - self.lo) / (self.hi - self.lo) - 1.0).astype(np.float32)
 
     def encode(self, ps: PolicySet) -> np.ndarray:
-        return self.encode_theta(ps.theta)
+        """Each policy's own scores (``by="policy"``) or its motion's centroid (``by="motion"``)."""
+        if self.by == "policy":
+            return self.encode_theta(ps.theta)
+        labels = motion_labels(ps)
+        unknown = sorted(set(labels) - set(self.centroids))
+        if unknown:
+            raise ValueError(f"no training policy of {unknown} fixed a centroid (the condition has {sorted(self.centroids)})")
+        return self.encode_raw(np.stack([self.centroids[m] for m in labels]))
 
     def state(self) -> dict:
         t = lambda a: torch.from_numpy(np.asarray(a, np.float64))  # noqa: E731
         return {"kind": self.kind, "k": self.k, "mean": t(self.mean), "components": t(self.components),
-                "lo": t(self.lo), "hi": t(self.hi), "evr": t(self.explained_variance_ratio)}  # fmt: skip
+                "lo": t(self.lo), "hi": t(self.hi), "evr": t(self.explained_variance_ratio), "by": self.by,
+                "centroids": {m: t(c) for m, c in self.centroids.items()}}  # fmt: skip
 
     def _load(self, s: dict) -> None:
-        self.k = int(s["k"])
+        self.k, self.by = int(s["k"]), s.get("by", "policy")  # checkpoints from before "by" were by policy
         self.mean, self.components = s["mean"].numpy(), s["components"].numpy()
         self.lo, self.hi, self.explained_variance_ratio = s["lo"].numpy(), s["hi"].numpy(), s["evr"].numpy()
+        self.centroids = {m: c.numpy() for m, c in s.get("centroids", {}).items()}
 
 
 class NoCondition:
@@ -228,20 +254,20 @@ class NoCondition:
 ####################################################################################################
 
 
-def make_condition(kind: CondEncoding, pca_k: int = 12):
+def make_condition(kind: CondEncoding, pca_k: int = 12, pca_by: str = "policy"):
     """An unfitted encoder of the given kind."""
     if kind == "scalar":
         return ScalarCondition()
     if kind == "onehot":
         return OneHotCondition()
     if kind == "pca":
-        return PCACondition(pca_k)
+        return PCACondition(pca_k, pca_by)
     if kind == "none":
         return NoCondition()
     raise ValueError(f"unknown condition encoding {kind!r}: choose 'scalar', 'onehot', 'pca' or 'none'")
 
 
 def condition_from_state(state: dict):
-    enc = make_condition(state["kind"], int(state.get("k", 12)))
+    enc = make_condition(state["kind"], int(state.get("k", 12)), state.get("by", "policy"))
     enc._load(state)
     return enc

@@ -47,6 +47,9 @@ class TrainConfig:
     """Condition encoding: "scalar" (min-max), "onehot" (motion type), "pca" (k PCs of theta), "none"."""
     pca_k: int = 12
     """Principal components kept by the PCA condition (paper: 12, >80 % of the variance)."""
+    pca_by: str = "policy"
+    """What the PCA condition gives each training policy: "policy" (its own scores) or "motion"
+    (its motion's mean scores, :class:`~pdlib.diffusion.conditions.PCACondition`)."""
     chunk_size: int | None = None
     """Largest layer token in numbers; None = one token per weight matrix / bias (paper)."""
     normalization: str = "global"
@@ -136,7 +139,7 @@ class PolicyDiffusion:
         self.val_set = val_set if val_set is not None and len(val_set) else None
         self.tokenizer = LayerTokenizer(train_set.layout, cfg.chunk_size)
         self.normalizer = MinMaxNormalizer(cfg.normalization).fit(train_set.theta, self.tokenizer)
-        self.condition = make_condition(cfg.cond, cfg.pca_k).fit(train_set)
+        self.condition = make_condition(cfg.cond, cfg.pca_k, cfg.pca_by).fit(train_set)
         out_tanh = cfg.diffusion.target == "x0"  # tanh bounds the output: right for x0, wrong for eps
         self.dit_cfg = dit_cfg or dit_config(cfg.size, chunk_size=cfg.chunk_size, out_tanh=out_tanh)
         torch.manual_seed(cfg.seed)

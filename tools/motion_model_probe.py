@@ -1,0 +1,127 @@
+"""Probe the motion model on the motion set built so far: does it reproduce its training
+policies, and what does it sample between them? (docs/diffusion-notes.md, the probe sections.)
+
+Trains (or resumes) the full-profile motion model (`pdlib.figures.motion_model.TRAIN`,
+`TRAIN_FULL`: the small DiT on every chosen policy, 5000 steps) on the built policies of the
+`motions` set, or on `--jobs` of them, with the PCA condition `--pca-by policy` (each policy's
+own scores) or `--pca-by motion` (its motion's mean scores), then measures with short rollouts
+(`--rollouts` of 10 s, DDIM seed 0, 50 steps):
+
+* each motion's centre: the sample at the cluster's mean scores, its distance to the nearest
+  training policy and to the cluster's weight mean, and its falls (and those of the weight mean);
+* each walk and fast walk at its own scores (by policy only): distance to it and falls;
+* condition paths between cluster means: walk -> walk_fast and walk -> walk_slow;
+* by policy: walk s0 -> walk s1 between the two policies' own scores (one motion, two seeds).
+
+One thread, so that it can run beside a set build. Writes `OUT/probe.json` and prints a table.
+
+    python tools/motion_model_probe.py --out runs/probe_by_motion --pca-by motion \\
+        --jobs crawl-A-s0 jump-A-s0 kick-A-s0 punch-A-s0 walk-A-s0 walk-A-s1 walk_fast-A-s0 \\
+               walk_fast-A-s1 walk_slow-A-s0 walk_slow-A-s1
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", required=True, type=Path, help="model folder (resumed when it holds a checkpoint)")
+    ap.add_argument("--pca-by", choices=("policy", "motion"), default="policy")
+    ap.add_argument("--jobs", nargs="+", help="train on these jobs of the set only (default: every built job)")
+    ap.add_argument("--steps", type=int, default=None, help="DiT steps (default: motion_model.TRAIN_FULL's)")
+    ap.add_argument("--rollouts", type=int, default=16)
+    ap.add_argument("--points", type=int, default=6, help="points of each path, s from 0 to 1")
+    ap.add_argument("--set", default="motions")
+    args = ap.parse_args(argv)
+
+    import torch
+
+    torch.set_num_threads(1)
+    from pdlib.diffusion import baselines as B
+    from pdlib.diffusion import dm
+    from pdlib.diffusion.interpolate import lerp
+    from pdlib.figures import interpolation as IP
+    from pdlib.figures import morphology as MO
+    from pdlib.figures import motion_model as MM
+    from pdlib.policyset import dataset as policyset
+    from pdlib.policyset.pca import motion_labels
+
+    ps = policyset.load(args.set, split="train", cond="motion")
+    if args.jobs:
+        missing = sorted(set(args.jobs) - set(ps.labels))
+        if missing:
+            print(f"not built (or not in {args.set}): {missing}", file=sys.stderr)
+            return 2
+        ps = ps.subset([ps.labels.index(j) for j in args.jobs])
+    settings = dict(cond="pca", pca_k=min(12, len(ps) - 1), pca_by=args.pca_by, **MM.TRAIN, **MM.TRAIN_FULL)
+    if args.steps:
+        settings["steps"] = args.steps
+    cfg = dm.TrainConfig.for_profile("full", **settings)
+    t0 = time.time()
+    resume = (args.out / "checkpoint.pt").is_file()
+    pd = dm.train(ps, cfg, out_dir=args.out, resume=resume, progress=False)
+    train_min = (pd.history[-1]["seconds"] if pd.history else time.time() - t0) / 60
+    ts, labels = pd.train_set, motion_labels(pd.train_set)
+    pcfg = IP.PathConfig(points=2, rollouts=args.rollouts, seconds=10.0)
+    out = dict(jobs=list(ts.labels), pca_by=args.pca_by, pca_k=cfg.pca_k, steps=pd.step, train_min=round(train_min, 1),
+               train_loss=pd.history[-1]["train_loss"] if pd.history else None, rollouts=args.rollouts,
+               centres={}, own={}, paths={})  # fmt: skip
+
+    def sample(raw, template: int, motion: str, name: str):
+        th = pd.sample(pd.cond_from_raw(np.asarray(raw, np.float64)[None]), ddim_steps=50, seed=0)[0]
+        pol = B.runnable_policy(ts, th, "A", template=template, generated={}, name=name, motion=motion)
+        return th, pol
+
+    def falls(pol) -> float:
+        return IP.measure_point(pol, pcfg)["fall_rate"]
+
+    for m in ("walk", "walk_fast", "walk_slow"):
+        idx = [i for i, x in enumerate(labels) if x == m]
+        if not idx:
+            continue
+        th, pol = sample(MM.cluster_scores(pd, m), idx[0], m, f"centre-{m}")
+        d = np.linalg.norm(ts.theta - th, axis=1)
+        mean = ts.theta[idx].mean(0)
+        mean_pol = B.runnable_policy(ts, mean.astype(np.float32), "A", template=idx[0], generated={}, name="mean", motion=m)
+        out["centres"][m] = dict(nearest=ts.labels[int(d.argmin())], nearest_dist=round(float(d.min()), 3),
+                                 to_weight_mean=round(float(np.linalg.norm(th - mean)), 3), falls=falls(pol),
+                                 weight_mean_falls=falls(mean_pol))  # fmt: skip
+        print(m, "centre:", out["centres"][m], flush=True)
+        if args.pca_by == "policy" and m != "walk_slow":
+            for i in idx:
+                th, pol = sample(pd.condition.scores(ts.theta[[i]])[0], i, m, f"own-{i}")
+                out["own"][ts.labels[i]] = dict(dist=round(float(np.linalg.norm(th - ts.theta[i])), 3), falls=falls(pol))
+                print(ts.labels[i], "own scores:", out["own"][ts.labels[i]], flush=True)
+
+    cfg6 = IP.PathConfig(points=args.points, rollouts=args.rollouts, seconds=10.0)
+
+    def record(name, r):
+        out["paths"][name] = [dict(s=round(p["s"], 3), falls=p["fall_rate"], speed=p["forward_speed"]) for p in r["points"]]
+        print(name, [(q["s"], q["falls"]) for q in out["paths"][name]], flush=True)
+
+    for a, b in (("walk", "walk_fast"), ("walk", "walk_slow")):
+        if a in labels and b in labels:
+            record(f"{a}->{b} centres", IP.measure_path(lambda s: MM.condition_policy(pd, a, b, s), a, b, cfg6,
+                                                        label="probe", progress=False))  # fmt: skip
+    walks = [i for i, x in enumerate(labels) if x == "walk"]
+    if args.pca_by == "policy" and len(walks) >= 2:
+        i, j = walks[:2]
+        ci, cj = (pd.condition.scores(ts.theta[[k]])[0] for k in (i, j))
+        record(f"{ts.labels[i]}->{ts.labels[j]} own scores",
+               IP.measure_path(lambda s: sample(lerp(ci, cj, s), i, "walk", "p")[1], "walk", "walk", cfg6, label="probe",
+                               progress=False))  # fmt: skip
+    (args.out / "probe.json").write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {args.out / 'probe.json'} ({(time.time() - t0) / 60:.1f} min)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
