@@ -103,6 +103,30 @@ def test_reproduce_quick_makes_every_registered_figure_and_the_gallery(figdir):
     assert all(p.stat().st_size > 1000 for p in made)
 
 
+def test_the_gallery_shows_the_numbers_of_the_run_that_made_the_figure(monkeypatch, figdir):
+    from pdlib.figures import reproduce
+
+    data = {"falls": "3.1 %"}
+
+    def make(profile):
+        figdir.mkdir(parents=True, exist_ok=True)
+        (figdir / "figx_a.png").write_bytes(b"png")
+        return [figdir / "figx_a.png"]
+
+    fig = reproduce.Figure(make, "Fig. X", "claim", measured=lambda: f"falls {data['falls']}")
+    monkeypatch.setitem(reproduce.FIGURES, "figx", fig)
+    monkeypatch.setitem(reproduce._PREFIX, "figx", "figx_")
+    reproduce.run("quick", ["figx"])
+    data["falls"] = "40 %"  # the data change (a set built further) after the picture was drawn
+    gallery = reproduce.write_gallery().read_text()
+    assert "**Measured:** falls 3.1 %" in gallery and "40 %" not in gallery
+    reproduce.make("figx", "quick")  # a notebook remaking it records the new numbers
+    assert "**Measured:** falls 40 %" in reproduce.write_gallery().read_text()
+    (figdir / reproduce.MEASURED_FILE).write_text("{not json")
+    with pytest.raises(ValueError, match="git checkout"):
+        reproduce.write_gallery()
+
+
 def test_eval_on_rough_ground(capsys):
     import json
 

@@ -302,7 +302,8 @@ class Figure:
     differs: str = ""
     """what differs from the paper, and why"""
     measured: Callable[[], str] | None = None
-    """a line of numbers read from the shipped files when the gallery is written"""
+    """a line of numbers read from the shipped files when the figure is made (kept in
+    :data:`MEASURED_FILE`, so that the gallery shows the numbers of the run that drew the picture)"""
     waits_for: Callable[[str], str | None] | None = None
     """``(profile) -> None`` when the data it needs are there, else why not and the command that
     makes them (a set not built yet): ``pdlib reproduce`` then skips it and says so"""
@@ -432,16 +433,59 @@ def make(name: str, profile: str | None = None) -> list[Path]:
         why = FIGURES[name].missing(p)
         if why:
             raise FileNotFoundError(f"{name} cannot be made yet: {why}")
-        return FIGURES[name].make(p)
+        paths = FIGURES[name].make(p)
+        record_measured(name)
+        return paths
+
+
+MEASURED_FILE = "measured.json"
+"""``{figure: its Measured line}`` beside the figures, written when a figure is made (by
+``pdlib reproduce`` or a notebook's :func:`make`): the gallery reads it, so that a figure's numbers
+are those of the run that drew it, not of data that changed since (a set built further)"""
+
+
+def record_measured(name: str) -> str | None:
+    """Compute figure ``name``'s Measured line now and keep it in :data:`MEASURED_FILE` of
+    :func:`figures_dir`; returns it (None if the figure has none)."""
+    import json
+
+    from pdlib.config import atomic_path
+
+    f = FIGURES[name]
+    if f.measured is None:
+        return None
+    try:
+        line = f.measured()
+    except (FileNotFoundError, KeyError, ValueError) as e:
+        line = f"not available ({e})"
+    path = figures_dir() / MEASURED_FILE
+    rec = json.loads(path.read_text()) if path.is_file() else {}
+    rec[name] = line
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(json.dumps(rec, indent=1, sort_keys=True) + "\n")
+    return line
+
+
+def _measured_lines() -> dict[str, str]:
+    import json
+
+    path = figures_dir() / MEASURED_FILE
+    try:
+        return json.loads(path.read_text()) if path.is_file() else {}
+    except ValueError as e:
+        raise ValueError(f"{path} is not valid JSON ({e}): restore it (git checkout {path}) or delete it and "
+                         "remake the figures") from None  # fmt: skip
 
 
 def write_gallery(made: dict[str, list[Path]] | None = None) -> Path:
     """``figures/README.md``: per registered figure, its picture (or video link), the paper's
-    claim, what we measured (read from the shipped files now) and what differs."""
+    claim, what we measured (the line recorded when the figure was made, :data:`MEASURED_FILE`)
+    and what differs."""
     out = figures_dir()
+    recorded = _measured_lines()
     lines = ["# Figure gallery", "",
              "Made by `pdlib reproduce` (this file too). Per figure: the picture, the paper's claim, what we",
-             "measured (read from the shipped policy files when this page was written) and what differs.", ""]  # fmt: skip
+             "measured (read from the shipped files when the figure was made; `measured.json`) and what differs.", ""]  # fmt: skip
     for name, f in FIGURES.items():
         files = sorted(p.name for p in (made or {}).get(name, [])) or sorted(
             q.name for q in out.glob("*") if q.suffix in (".png", ".mp4") and _belongs(name, q.name))  # fmt: skip
@@ -451,11 +495,10 @@ def write_gallery(made: dict[str, list[Path]] | None = None) -> Path:
             lines.append(f"![{fn}]({fn})" if fn.endswith(".png") else f"[{fn}]({fn}) (video)")
         if files:
             lines.append("")
-        if f.measured is not None:
-            try:
-                lines += [f"**Measured:** {f.measured()}", ""]
-            except (FileNotFoundError, KeyError, ValueError) as e:
-                lines += [f"**Measured:** not available ({e})", ""]
+        if name in recorded:
+            lines += [f"**Measured:** {recorded[name]}", ""]
+        elif f.measured is not None:
+            lines += ["**Measured:** not recorded yet (`pdlib reproduce --only " + name + "` records it)", ""]
         if f.differs:
             lines += [f"**Differs from the paper:** {f.differs}", ""]
     path = out / "README.md"
@@ -497,6 +540,7 @@ def _run(profile: str, names: list[str], only) -> list[Path]:
             print(f"[{profile}] {n}: skipped: {why}", flush=True)
             continue
         paths = FIGURES[n].make(profile)
+        record_measured(n)
         for p in paths:
             print(f"[{profile}] {n}: wrote {p} ({time.perf_counter() - t0:.1f} s)", flush=True)
         made += paths
