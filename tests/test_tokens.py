@@ -198,3 +198,17 @@ def test_pca_condition_by_motion_gives_every_policy_its_motions_mean_scores():
     assert condition_from_state(old).by == "policy"
     with pytest.raises(ValueError, match="'policy' or 'motion'"):
         PCACondition(6, by="seed")
+
+
+def test_pca_condition_common_scale_keeps_the_proportions_of_distances():
+    ps = synthetic_policy_set(24, cond_kind="motion", seed=0)
+    common = PCACondition(6, scale="common").fit(ps)
+    raw, c = common.scores(ps.theta), common.encode(ps)
+    assert np.allclose(c, raw / np.abs(raw).max(), atol=1e-6) and np.isclose(np.abs(c).max(), 1.0)
+    d_raw, d_c = (np.linalg.norm(x[:, None] - x[None], axis=-1) for x in (raw, c))
+    assert np.allclose(d_c * np.abs(raw).max(), d_raw, rtol=1e-5, atol=1e-6)
+    per = PCACondition(6).fit(ps).encode(ps)  # per component: the last component spans [-1, 1] too
+    assert np.isclose(per[:, -1].max() - per[:, -1].min(), 2.0) and c[:, -1].max() - c[:, -1].min() < 2.0
+    assert condition_from_state(common.state()).scale == "common"
+    with pytest.raises(ValueError, match="'component' or 'common'"):
+        PCACondition(6, scale="unit")

@@ -25,6 +25,10 @@ from pdlib.policyset.pca import fit_pca, motion_labels
 
 PCA_BY = ("policy", "motion")
 """what a PCA condition conditions each training policy on: its own scores, or its motion's mean"""
+PCA_SCALE = ("component", "common")
+"""how PCA scores are brought to [-1, 1]: each component by its own min and max (the paper's
+min-max, which stretches the small components to the range of the first), or all by one factor
+(the largest absolute score), which keeps the proportions of distances"""
 
 CondEncoding = Literal["scalar", "onehot", "pca", "none"]
 
@@ -153,16 +157,20 @@ class PCACondition:
     cluster's centre, :attr:`centroids`), so that the motion label becomes a continuous code
     (the paper's "latent representation as a condition label", Sec. 3.3) and the seeds of one
     motion are the model's spread at that code rather than points of their own.
+
+    ``scale``: :data:`PCA_SCALE`.
     """
 
     kind = "pca"
 
-    def __init__(self, k: int = 12, by: str = "policy"):
+    def __init__(self, k: int = 12, by: str = "policy", scale: str = "component"):
         if k < 1:
             raise ValueError(f"k must be >= 1 principal components, got {k}")
         if by not in PCA_BY:
             raise ValueError(f"a PCA condition is by {' or '.join(map(repr, PCA_BY))}, got {by!r}")
-        self.k, self.by = k, by
+        if scale not in PCA_SCALE:
+            raise ValueError(f"a PCA condition's scale is {' or '.join(map(repr, PCA_SCALE))}, got {scale!r}")
+        self.k, self.by, self.scale = k, by, scale
         self.mean = self.components = self.lo = self.hi = self.explained_variance_ratio = None
         self.centroids: dict[str, np.ndarray] = {}
 
@@ -187,6 +195,9 @@ class PCACondition:
             self.centroids = {m: raw[[i for i, x in enumerate(labels) if x == m]].mean(0) for m in dict.fromkeys(labels)}
             raw = np.stack(list(self.centroids.values()))
         self.lo, self.hi = _minmax_fit(raw)
+        if self.scale == "common":  # one factor for every component: distances keep their proportions
+            half = float(np.max(np.abs(raw)))
+            self.lo, self.hi = np.full(self.k, -half), np.full(self.k, half)
         return self
 
     def scores(self, theta) -> np.ndarray:
@@ -217,10 +228,12 @@ class PCACondition:
         t = lambda a: torch.from_numpy(np.asarray(a, np.float64))  # noqa: E731
         return {"kind": self.kind, "k": self.k, "mean": t(self.mean), "components": t(self.components),
                 "lo": t(self.lo), "hi": t(self.hi), "evr": t(self.explained_variance_ratio), "by": self.by,
+                "scale": self.scale,
                 "centroids": {m: t(c) for m, c in self.centroids.items()}}  # fmt: skip
 
     def _load(self, s: dict) -> None:
         self.k, self.by = int(s["k"]), s.get("by", "policy")  # checkpoints from before "by" were by policy
+        self.scale = s.get("scale", "component")
         self.mean, self.components = s["mean"].numpy(), s["components"].numpy()
         self.lo, self.hi, self.explained_variance_ratio = s["lo"].numpy(), s["hi"].numpy(), s["evr"].numpy()
         self.centroids = {m: c.numpy() for m, c in s.get("centroids", {}).items()}
@@ -254,20 +267,20 @@ class NoCondition:
 ####################################################################################################
 
 
-def make_condition(kind: CondEncoding, pca_k: int = 12, pca_by: str = "policy"):
+def make_condition(kind: CondEncoding, pca_k: int = 12, pca_by: str = "policy", pca_scale: str = "component"):
     """An unfitted encoder of the given kind."""
     if kind == "scalar":
         return ScalarCondition()
     if kind == "onehot":
         return OneHotCondition()
     if kind == "pca":
-        return PCACondition(pca_k, pca_by)
+        return PCACondition(pca_k, pca_by, pca_scale)
     if kind == "none":
         return NoCondition()
     raise ValueError(f"unknown condition encoding {kind!r}: choose 'scalar', 'onehot', 'pca' or 'none'")
 
 
 def condition_from_state(state: dict):
-    enc = make_condition(state["kind"], int(state.get("k", 12)), state.get("by", "policy"))
+    enc = make_condition(state["kind"], int(state.get("k", 12)), state.get("by", "policy"), state.get("scale", "component"))
     enc._load(state)
     return enc

@@ -50,6 +50,9 @@ class TrainConfig:
     pca_by: str = "policy"
     """What the PCA condition gives each training policy: "policy" (its own scores) or "motion"
     (its motion's mean scores, :class:`~pdlib.diffusion.conditions.PCACondition`)."""
+    pca_scale: str = "component"
+    """How PCA scores are normalised: "component" (each by its own min-max, the paper) or
+    "common" (one factor for all: :data:`~pdlib.diffusion.conditions.PCA_SCALE`)."""
     chunk_size: int | None = None
     """Largest layer token in numbers; None = one token per weight matrix / bias (paper)."""
     normalization: str = "global"
@@ -139,7 +142,7 @@ class PolicyDiffusion:
         self.val_set = val_set if val_set is not None and len(val_set) else None
         self.tokenizer = LayerTokenizer(train_set.layout, cfg.chunk_size)
         self.normalizer = MinMaxNormalizer(cfg.normalization).fit(train_set.theta, self.tokenizer)
-        self.condition = make_condition(cfg.cond, cfg.pca_k, cfg.pca_by).fit(train_set)
+        self.condition = make_condition(cfg.cond, cfg.pca_k, cfg.pca_by, cfg.pca_scale).fit(train_set)
         out_tanh = cfg.diffusion.target == "x0"  # tanh bounds the output: right for x0, wrong for eps
         self.dit_cfg = dit_cfg or dit_config(cfg.size, chunk_size=cfg.chunk_size, out_tanh=out_tanh)
         torch.manual_seed(cfg.seed)
