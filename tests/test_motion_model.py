@@ -55,6 +55,8 @@ def test_the_model_is_conditioned_on_pca_scores_and_knows_the_cluster_centres(ti
     assert model.condition.kind == "pca" and 1 <= model.condition.k <= 12
     # every policy trains it (paper Table 1: validation N/A): k = N - 1 components of 6 policies
     assert len(model.train_set) == 6 and model.val_set is None and model.condition.k == 5
+    # each policy at its own scores, all components on one scale (MM.TRAIN; docs/diffusion-notes.md)
+    assert model.condition.by == "policy" and model.condition.scale == "common"
     from pdlib.policyset.pca import motion_labels
 
     labels = motion_labels(model.train_set)

@@ -40,10 +40,15 @@ speed rises with s (Spearman >= 0.9)"""
 REPORT = "fig13_16_motion_model.json"
 
 
-TRAIN = dict(val_fraction=0.0)
+TRAIN = dict(val_fraction=0.0, pca_scale="common")
 """the motion model's settings in both profiles: every policy trains it (paper Table 1, "12 Motions
 Comb.": validation N/A). Its job is to reproduce each policy at its own condition and to be
-sampled between them, and a held-out policy would take a cluster's only seed in a small set"""
+sampled between them, and a held-out policy would take a cluster's only seed in a small set.
+The PCA scores are brought to [-1, 1] by one factor for all components (``pca_scale="common"``),
+not each by its own min and max: measured on 10 motion policies (session 15,
+``tools/motion_model_probe.py``, docs/diffusion-notes.md), the per-component scaling's samples
+between two training conditions fell in 81-100 % of rollouts at every inner point; on one scale,
+walk -> fast walk between the cluster centres fell in 19, 12 and 12 % at s = 0.4, 0.6, 0.8"""
 TRAIN_FULL = dict(steps=5000, plateau_patience=0)
 """the full profile's budget: a fixed 5000 steps. Measured on 11 motion policies (session 14, see
 docs/diffusion-notes.md): stopped at the validation plateau (step 1700), the samples at the
