@@ -284,7 +284,11 @@ def test_preview_figures_say_what_they_show(figdir):
     for name in ("fig03", "fig05"):
         (path,) = reproduce.make(name, "quick")
         assert path.parent == figdir and path.stat().st_size > 10_000
-    assert {p.name for p in figdir.iterdir()} == {"fig03_pca_clusters.png", "fig05_explained_variance.png"}
+    assert {p.name for p in figdir.iterdir()} == {"fig03_pca_clusters.png", "fig05_explained_variance.png",
+                                                  reproduce.MEASURED_FILE}  # fmt: skip
+    import json
+
+    assert set(json.loads((figdir / reproduce.MEASURED_FILE).read_text())) == {"fig03"}  # fig05 has no line
     curves = F.cnp_distance_curves(data.arms["walk_morph"])
     assert len(curves) == len(data.arms["walk_morph"].ps) and all(np.all(np.isfinite(d)) for _, d in curves.values())
     with pytest.raises(ValueError, match="source"):
