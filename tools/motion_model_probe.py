@@ -4,7 +4,7 @@ policies, and what does it sample between them? (docs/diffusion-notes.md, the pr
 Trains (or resumes) the full-profile motion model (`pdlib.figures.motion_model.TRAIN`,
 `TRAIN_FULL`: the small DiT on every chosen policy, 5000 steps) on the built policies of the
 `motions` set, or on `--jobs` of them, with the PCA condition `--pca-by policy` (each policy's
-own scores) or `--pca-by motion` (its motion's mean scores), then measures with short rollouts
+own scores) or `--pca-by motion` (its motion's mean scores), and `--pca-scale`, then measures with short rollouts
 (`--rollouts` of 10 s, DDIM seed 0, 50 steps):
 
 * each motion's centre: the sample at the cluster's mean scores, its distance to the nearest
@@ -35,7 +35,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, type=Path, help="model folder (resumed when it holds a checkpoint)")
     ap.add_argument("--pca-by", choices=("policy", "motion"), default="policy")
-    ap.add_argument("--pca-scale", choices=("component", "common"), default="component")
+    ap.add_argument("--pca-scale", choices=("component", "common"), default=None,
+                    help="default: the motion model's (motion_model.TRAIN)")
     ap.add_argument("--jobs", nargs="+", help="train on these jobs of the set only (default: every built job)")
     ap.add_argument("--steps", type=int, default=None, help="DiT steps (default: motion_model.TRAIN_FULL's)")
     ap.add_argument("--rollouts", type=int, default=16)
@@ -62,7 +63,8 @@ def main(argv=None) -> int:
             print(f"not built (or not in {args.set}): {missing}", file=sys.stderr)
             return 2
         ps = ps.subset([ps.labels.index(j) for j in args.jobs])
-    settings = dict(cond="pca", pca_k=min(12, len(ps) - 1), pca_by=args.pca_by, pca_scale=args.pca_scale, **MM.TRAIN, **MM.TRAIN_FULL)
+    settings = dict(cond="pca", pca_k=min(12, len(ps) - 1), **MM.TRAIN, **MM.TRAIN_FULL)
+    settings.update(pca_by=args.pca_by, pca_scale=args.pca_scale or settings.get("pca_scale", "component"))
     if args.steps:
         settings["steps"] = args.steps
     cfg = dm.TrainConfig.for_profile("full", **settings)
@@ -72,7 +74,7 @@ def main(argv=None) -> int:
     train_min = (pd.history[-1]["seconds"] if pd.history else time.time() - t0) / 60
     ts, labels = pd.train_set, motion_labels(pd.train_set)
     pcfg = IP.PathConfig(points=2, rollouts=args.rollouts, seconds=10.0)
-    out = dict(jobs=list(ts.labels), pca_by=args.pca_by, pca_scale=args.pca_scale, pca_k=cfg.pca_k, steps=pd.step, train_min=round(train_min, 1),
+    out = dict(jobs=list(ts.labels), pca_by=args.pca_by, pca_scale=settings["pca_scale"], pca_k=cfg.pca_k, steps=pd.step, train_min=round(train_min, 1),
                train_loss=pd.history[-1]["train_loss"] if pd.history else None, rollouts=args.rollouts,
                centres={}, own={}, paths={})  # fmt: skip
 
