@@ -49,11 +49,13 @@ not each by its own min and max: measured on 10 motion policies (session 15,
 ``tools/motion_model_probe.py``, docs/diffusion-notes.md), the per-component scaling's samples
 between two training conditions fell in 81-100 % of rollouts at every inner point; on one scale,
 walk -> fast walk between the cluster centres fell in 19, 12 and 12 % at s = 0.4, 0.6, 0.8"""
-TRAIN_FULL = dict(steps=5000, plateau_patience=0)
-"""the full profile's budget: a fixed 5000 steps. Measured on 11 motion policies (session 14, see
-docs/diffusion-notes.md): stopped at the validation plateau (step 1700), the samples at the
+TRAIN_FULL = dict(steps=10000, plateau_patience=0)
+"""the full profile's budget: a fixed 10,000 steps. Measured (docs/diffusion-notes.md): on 11
+motion policies (session 14), stopped at the validation plateau (step 1700), the samples at the
 training policies' own conditions were 0.9-1.65 away from them and fell in 6-100 % of rollouts;
-at step 4400, 0.10-0.15 away and 0-6 %, as the policies themselves"""
+at step 4400, 0.10-0.15 away and 0-6 %. On 18 (session 15), 5000 steps left them 0.41-0.83 away
+(the walks falling in 75-100 %); 10,000 steps, 0.05-0.08 and 0-25 %, as the policies themselves.
+The full set (40) may need more: ``tools/motion_model_probe.py`` measures it"""
 
 
 def model_dir(profile: str) -> Path:
