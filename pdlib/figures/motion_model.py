@@ -48,7 +48,9 @@ The PCA scores are brought to [-1, 1] by one factor for all components (``pca_sc
 not each by its own min and max: measured on 10 motion policies (session 15,
 ``tools/motion_model_probe.py``, docs/diffusion-notes.md), the per-component scaling's samples
 between two training conditions fell in 81-100 % of rollouts at every inner point; on one scale,
-walk -> fast walk between the cluster centres fell in 19, 12 and 12 % at s = 0.4, 0.6, 0.8"""
+walk -> fast walk between the cluster centres fell in 19, 12 and 12 % at s = 0.4, 0.6, 0.8. On 18
+policies that gain did not hold (38-100 % at the inner points); one scale is kept because it keeps
+the condition's geometry"""
 TRAIN_FULL = dict(steps=10000, plateau_patience=0)
 """the full profile's budget: a fixed 10,000 steps. Measured (docs/diffusion-notes.md): on 11
 motion policies (session 14), stopped at the validation plateau (step 1700), the samples at the
