@@ -194,10 +194,11 @@ class PCACondition:
             labels = motion_labels(ps)
             self.centroids = {m: raw[[i for i, x in enumerate(labels) if x == m]].mean(0) for m in dict.fromkeys(labels)}
             raw = np.stack(list(self.centroids.values()))
-        self.lo, self.hi = _minmax_fit(raw)
         if self.scale == "common":  # one factor for every component: distances keep their proportions
             half = float(np.max(np.abs(raw)))
             self.lo, self.hi = np.full(self.k, -half), np.full(self.k, half)
+        else:
+            self.lo, self.hi = _minmax_fit(raw)
         return self
 
     def scores(self, theta) -> np.ndarray:
