@@ -459,7 +459,7 @@ def record_measured(name: str) -> str | None:
     except (FileNotFoundError, KeyError, ValueError) as e:
         line = f"not available ({e})"
     path = figures_dir() / MEASURED_FILE
-    rec = json.loads(path.read_text()) if path.is_file() else {}
+    rec = _measured_lines()  # one reader: a corrupt file is the same one-line error here
     rec[name] = line
     with atomic_path(path) as tmp:
         Path(tmp).write_text(json.dumps(rec, indent=1, sort_keys=True) + "\n")
