@@ -177,3 +177,24 @@ def test_tiny_model_overfits_four_policies():
     # and the condition matters: sampled at a swapped condition, a policy is *not* recovered
     swapped = pd.sample(pd.cond_of(pd.train_set)[[1, 0, 3, 2]], ddim_steps=50)
     assert relative_l2(swapped, pd.train_set.theta).min() > 0.05
+
+
+def test_condition_noise_is_seeded_validated_and_optional():
+    """``cond_noise`` perturbs only the training conditions: reproducible for a seed, a different
+    fit from the noiseless one, off by default (old configs load without it), never negative."""
+    from dataclasses import asdict
+
+    from pdlib.diffusion.dm import TrainConfig, train
+    from pdlib.policyset.dataset import synthetic_policy_set
+
+    ps = synthetic_policy_set(4, seed=0, layout=SMALL_LAYOUT)
+    kw = dict(size="tiny", steps=20, batch_size=8, val_fraction=0.0, val_every=20, ckpt_every=10**9, lr_warmup=5)
+    fits = [train(ps, TrainConfig(cond_noise=n, **kw), progress=False, log=None) for n in (0.3, 0.3, 0.0)]
+    loss = [pd.history[-1]["train_loss"] for pd in fits]
+    assert loss[0] == loss[1] and loss[0] != loss[2]
+    state = asdict(TrainConfig(**kw))
+    del state["cond_noise"]  # a checkpoint written before the option existed
+    assert TrainConfig.from_state(state).cond_noise == 0.0
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ValueError, match="cond_noise"):
+            TrainConfig(cond_noise=bad)

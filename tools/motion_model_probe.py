@@ -13,6 +13,10 @@ own scores) or `--pca-by motion` (its motion's mean scores), and `--pca-scale`, 
 * condition paths between cluster means: walk -> walk_fast and walk -> walk_slow;
 * by policy: walk s0 -> walk s1 between the two policies' own scores (one motion, two seeds).
 
+``--samples n`` samples n policies per path point (DDIM seeds 0..n-1, the rollouts split between
+them) and records the training policy nearest to each: does the model pick one of the set's
+policies there, or make a new one? ``--cond-noise`` trains with ``TrainConfig.cond_noise``.
+
 One thread, so that it can run beside a set build. Writes `OUT/probe.json` and prints a table.
 
     python tools/motion_model_probe.py --out runs/probe_by_motion --pca-by motion \\
@@ -41,6 +45,9 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=None, help="DiT steps (default: motion_model.TRAIN_FULL's)")
     ap.add_argument("--rollouts", type=int, default=16)
     ap.add_argument("--points", type=int, default=6, help="points of each path, s from 0 to 1")
+    ap.add_argument("--samples", type=int, default=1,
+                    help="policies sampled per path point (DDIM seeds 0..n-1), the rollouts split between them")
+    ap.add_argument("--cond-noise", type=float, default=None, help="TrainConfig.cond_noise (default: the motion model's)")
     ap.add_argument("--set", default="motions")
     args = ap.parse_args(argv)
 
@@ -67,6 +74,8 @@ def main(argv=None) -> int:
     settings.update(pca_by=args.pca_by, pca_scale=args.pca_scale or settings.get("pca_scale", "component"))
     if args.steps:
         settings["steps"] = args.steps
+    if args.cond_noise is not None:
+        settings["cond_noise"] = args.cond_noise
     cfg = dm.TrainConfig.for_profile("full", **settings)
     t0 = time.time()
     resume = (args.out / "checkpoint.pt").is_file()
@@ -74,12 +83,12 @@ def main(argv=None) -> int:
     train_min = (pd.history[-1]["seconds"] if pd.history else time.time() - t0) / 60
     ts, labels = pd.train_set, motion_labels(pd.train_set)
     pcfg = IP.PathConfig(points=2, rollouts=args.rollouts, seconds=10.0)
-    out = dict(jobs=list(ts.labels), pca_by=args.pca_by, pca_scale=settings["pca_scale"], pca_k=cfg.pca_k, steps=pd.step, train_min=round(train_min, 1),
+    out = dict(jobs=list(ts.labels), cond_noise=cfg.cond_noise, samples=args.samples, pca_by=args.pca_by, pca_scale=settings["pca_scale"], pca_k=cfg.pca_k, steps=pd.step, train_min=round(train_min, 1),
                train_loss=pd.history[-1]["train_loss"] if pd.history else None, rollouts=args.rollouts,
                centres={}, own={}, paths={})  # fmt: skip
 
-    def sample(raw, template: int, motion: str, name: str):
-        th = pd.sample(pd.cond_from_raw(np.asarray(raw, np.float64)[None]), ddim_steps=50, seed=0)[0]
+    def sample(raw, template: int, motion: str, name: str, seed: int = 0):
+        th = pd.sample(pd.cond_from_raw(np.asarray(raw, np.float64)[None]), ddim_steps=50, seed=seed)[0]
         pol = B.runnable_policy(ts, th, "A", template=template, generated={}, name=name, motion=motion)
         return th, pol
 
@@ -104,26 +113,45 @@ def main(argv=None) -> int:
                 out["own"][ts.labels[i]] = dict(dist=round(float(np.linalg.norm(th - ts.theta[i])), 3), falls=falls(pol))
                 print(ts.labels[i], "own scores:", out["own"][ts.labels[i]], flush=True)
 
-    cfg6 = IP.PathConfig(points=args.points, rollouts=args.rollouts, seconds=10.0)
+    n = args.samples
+    cfgs = IP.PathConfig(points=2, rollouts=max(1, args.rollouts // n), seconds=10.0)
 
-    def record(name, r):
-        out["paths"][name] = [dict(s=round(p["s"], 3), falls=p["fall_rate"], speed=p["forward_speed"]) for p in r["points"]]
-        print(name, [(q["s"], q["falls"]) for q in out["paths"][name]], flush=True)
+    def path(name, make):
+        """``make(s, seed) -> policy`` at every s; with ``--samples`` n > 1, n DDIM seeds per point,
+        each measured on rollouts / n rollouts, and the training policy nearest to each sample (a
+        mode of the set, or a blend between them?)."""
+        rows = []
+        for s in np.linspace(0.0, 1.0, args.points):
+            pts = []
+            for seed in range(n):
+                pol = make(float(s), seed)
+                d = np.linalg.norm(ts.theta - pol.theta[None], axis=1)
+                m = IP.measure_point(pol, cfgs)
+                pts.append(dict(seed=seed, nearest=ts.labels[int(d.argmin())], nearest_dist=round(float(d.min()), 3),
+                                falls=m["fall_rate"], speed=m["forward_speed"]))  # fmt: skip
+            rows.append(dict(s=round(float(s), 3), falls=float(np.mean([q["falls"] for q in pts])),
+                             speed=_median([q["speed"] for q in pts]), samples=pts if n > 1 else None))  # fmt: skip
+        out["paths"][name] = rows
+        print(name, [(q["s"], q["falls"], q["speed"]) for q in rows], flush=True)
+        if n > 1:
+            print("   nearest:", [[(q["nearest"], q["nearest_dist"]) for q in r["samples"]] for r in rows], flush=True)
 
     for a, b in (("walk", "walk_fast"), ("walk", "walk_slow")):
         if a in labels and b in labels:
-            record(f"{a}->{b} centres", IP.measure_path(lambda s: MM.condition_policy(pd, a, b, s), a, b, cfg6,
-                                                        label="probe", progress=False))  # fmt: skip
+            path(f"{a}->{b} centres", lambda s, seed: MM.condition_policy(pd, a, b, s, seed=seed))
     walks = [i for i, x in enumerate(labels) if x == "walk"]
     if args.pca_by == "policy" and len(walks) >= 2:
         i, j = walks[:2]
         ci, cj = (pd.condition.scores(ts.theta[[k]])[0] for k in (i, j))
-        record(f"{ts.labels[i]}->{ts.labels[j]} own scores",
-               IP.measure_path(lambda s: sample(lerp(ci, cj, s), i, "walk", "p")[1], "walk", "walk", cfg6, label="probe",
-                               progress=False))  # fmt: skip
+        path(f"{ts.labels[i]}->{ts.labels[j]} own scores", lambda s, seed: sample(lerp(ci, cj, s), i, "walk", "p", seed)[1])
     (args.out / "probe.json").write_text(json.dumps(out, indent=1) + "\n")
     print(f"wrote {args.out / 'probe.json'} ({(time.time() - t0) / 60:.1f} min)")
     return 0
+
+
+def _median(xs):
+    xs = [x for x in xs if x is not None]
+    return round(float(np.median(xs)), 3) if xs else None
 
 
 if __name__ == "__main__":

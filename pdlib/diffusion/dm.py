@@ -53,6 +53,11 @@ class TrainConfig:
     pca_scale: str = "component"
     """How PCA scores are normalised: "component" (each by its own min-max, the paper) or
     "common" (one factor for all: :data:`~pdlib.diffusion.conditions.PCA_SCALE`)."""
+    cond_noise: float = 0.0
+    """Std of Gaussian noise added to each training example's encoded condition (0: none, the
+    paper). It smooths the model in the condition: at a condition between training ones the
+    model has learnt ``p(theta | c)`` as a mixture of the training policies near ``c``, weighted
+    by a Gaussian kernel of this width (encoded conditions lie in [-1, 1] per column)."""
     chunk_size: int | None = None
     """Largest layer token in numbers; None = one token per weight matrix / bias (paper)."""
     normalization: str = "global"
@@ -91,6 +96,10 @@ class TrainConfig:
     """Relative improvement that counts as progress for the plateau test (0.02 = 2 %)."""
     seed: int = 0
     """Seed of the split, the initialisation and the training noise."""
+
+    def __post_init__(self):
+        if not (np.isfinite(self.cond_noise) and self.cond_noise >= 0):
+            raise ValueError(f"cond_noise is a standard deviation (>= 0), got {self.cond_noise!r}")
 
     @classmethod
     def for_profile(cls, profile: str, **overrides) -> "TrainConfig":
@@ -340,7 +349,10 @@ def train(
         idx = torch.randint(0, len(x0_all), (cfg.batch_size,), generator=g)
         for group in opt.param_groups:
             group["lr"] = _lr_at(cfg, pd.step)
-        loss = diffusion.losses(model, x0_all[idx], cond_all[idx], generator=g)["loss"].mean()
+        cond = cond_all[idx]
+        if cfg.cond_noise > 0:
+            cond = cond + cfg.cond_noise * torch.randn(cond.shape, generator=g)
+        loss = diffusion.losses(model, x0_all[idx], cond, generator=g)["loss"].mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.grad_clip > 0:
