@@ -99,8 +99,17 @@ def test_paths_report_curvature_and_figures(tiny, figdir, monkeypatch):
     c = MM.curvature(res[1], pca)
     assert c["theta"]["length_over_chord"] == pytest.approx(1.0, abs=1e-6)
     assert c["pca2"]["length_over_chord"] == pytest.approx(1.0, abs=1e-6) and c["pca2"]["max_deviation_rel"] < 1e-6
-    rep = MM.report(res, pca)
+    own = MM.own_precision(model, ddim_steps=4)
+    ts = model.train_set
+    assert [r["job"] for r in own] == ts.labels
+    sample = model.sample(model.cond_of(ts), ddim_steps=4, seed=0)
+    for i, r in enumerate(own):  # against the distances computed here, one by one
+        others = [np.linalg.norm(ts.theta[i].astype(float) - ts.theta[j]) for j in range(len(ts)) if j != i]
+        assert r["dist"] == pytest.approx(np.linalg.norm(sample[i].astype(float) - ts.theta[i]), abs=1e-3)
+        assert r["nearest_other"] == pytest.approx(min(others), abs=1e-3)
+    rep = MM.report(res, pca, own)
     json.dumps(rep)
+    assert rep["own_range"]["dist"] == [min(r["dist"] for r in own), max(r["dist"] for r in own)]
     chk = rep["check"]
     assert chk["worst_fall_rate"] == max(p["fall_rate"] for p in res[0]["points"])
     assert chk["ok"] == (chk["worst_fall_rate"] <= 0.2 and chk["spearman"] >= 0.9) or np.isnan(chk["spearman"])

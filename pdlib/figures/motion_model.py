@@ -289,9 +289,28 @@ def fig14_video(model, a: str = "walk", b: str = "walk_fast", s_values=(0.0, 0.2
 ####################################################################################################
 
 
-def report(results: list[dict], pca) -> dict:
+def own_precision(model, ddim_steps: int = 50, seed: int = 0) -> list[dict]:
+    """Does the model reproduce its set? Each training policy sampled at its own condition: the
+    sample's distance to it (``dist``) beside the distance from the policy to its nearest other
+    training policy (``nearest_other``, the scale of the set) and their ratio. A model whose
+    samples at the training conditions are not their policies cannot be read between them."""
+    from pdlib.policyset.pca import motion_labels
+
+    pd = MO._as_model(model)
+    ts = pd.train_set
+    theta = pd.sample(pd.cond_of(ts), ddim_steps=ddim_steps, seed=seed).astype(np.float64)
+    ref = ts.theta.astype(np.float64)
+    pair = np.linalg.norm(ref[:, None] - ref[None], axis=2)
+    np.fill_diagonal(pair, np.inf)
+    dist = np.linalg.norm(theta - ref, axis=1)
+    return [dict(job=j, motion=m, dist=round(float(d), 4), nearest_other=round(float(o), 4), ratio=round(float(d / o), 4))
+            for j, m, d, o in zip(ts.labels, motion_labels(ts), dist, pair.min(1))]  # fmt: skip
+
+
+def report(results: list[dict], pca, own: list[dict] | None = None) -> dict:
     """Per path :func:`pdlib.figures.interpolation.path_summary` and :func:`curvature`, and the
-    issue's check on :data:`TARGET`'s pair (condition path)."""
+    issue's check on :data:`TARGET`'s pair (condition path); ``own``: :func:`own_precision`'s rows,
+    kept with their range (``own_range``: the smallest and largest ``dist`` and ``ratio``)."""
     rows = []
     for r in results:
         rows.append(dict(IP.path_summary(r), method=r["method"], pair=r["pair"], curvature=curvature(r, pca),
@@ -309,7 +328,11 @@ def report(results: list[dict], pca) -> dict:
     if direct is not None:
         check["direct"] = dict(worst_fall_rate=direct["max_fall_rate"], worst_s=direct["worst_s"])
     settings = results[0]["key"]["settings"] if results else None
-    return dict(settings=settings, paths=rows, check=check)
+    out = dict(settings=settings, paths=rows, check=check)
+    if own:
+        out["own"] = own
+        out["own_range"] = {k: [min(r[k] for r in own), max(r[k] for r in own)] for k in ("dist", "ratio")}
+    return out
 
 
 def make_fig13_16(profile: str) -> list[Path]:
@@ -328,7 +351,7 @@ def make_fig13_16(profile: str) -> list[Path]:
     pca, ps, labels = set_pca()
     fig, png16 = fig16(res, pca, ps, labels, extra=ft_lines())
     plt.close(fig)
-    rep = report(res, pca)
+    rep = report(res, pca, own_precision(model))
     out = figures_dir() / REPORT
     with atomic_path(out) as tmp:
         tmp.write_text(json.dumps(rep, indent=1))
@@ -336,6 +359,9 @@ def make_fig13_16(profile: str) -> list[Path]:
         print(f"{r['label']}: worst falls {100 * r['max_fall_rate']:.1f} % at s = {r['worst_s']:g}; speed "
               f"{r['speed_ends'][0]:.2f} -> {r['speed_ends'][1]:.2f} m/s (Spearman {r['speed_spearman']:.2f}); "
               f"length/chord in 2-D PCA {r['curvature']['pca2']['length_over_chord']:.2f}")  # fmt: skip
+    (d0, d1), (r0, r1) = rep["own_range"]["dist"], rep["own_range"]["ratio"]
+    print(f"at the {len(rep['own'])} training conditions: samples {d0:.3f}-{d1:.3f} from their policies "
+          f"({r0:.3f}-{r1:.3f} of the distance to the nearest other)")  # fmt: skip
     word = {True: "met", False: "NOT met", None: "not checked"}[rep["check"]["ok"]]
     print(f"{rep['check']['target']}: {word}")
     vids = fig14_video(model, seconds=4.0 if profile == "full" else 1.0)
@@ -352,4 +378,8 @@ def measured_fig13_16() -> str:
     rep = json.loads(path.read_text())
     parts = [f"{r['label']}: worst {100 * r['max_fall_rate']:.0f} % at s = {r['worst_s']:g}, length/chord "
              f"{r['curvature']['pca2']['length_over_chord']:.2f}" for r in rep["paths"]]  # fmt: skip
+    if "own_range" in rep:
+        (d0, d1), (r0, r1) = rep["own_range"]["dist"], rep["own_range"]["ratio"]
+        parts.append(f"at its {len(rep['own'])} training conditions: samples {d0:.2f}-{d1:.2f} from their policies "
+                     f"({100 * r0:.0f}-{100 * r1:.0f} % of the distance to the nearest other)")  # fmt: skip
     return "; ".join(parts)
