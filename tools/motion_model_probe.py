@@ -15,7 +15,8 @@ own scores) or `--pca-by motion` (its motion's mean scores), and `--pca-scale`, 
 
 ``--samples n`` samples n policies per path point (DDIM seeds 0..n-1, the rollouts split between
 them) and records the training policy nearest to each: does the model pick one of the set's
-policies there, or make a new one? ``--cond-noise`` trains with ``TrainConfig.cond_noise``.
+policies there, or make a new one? ``--cond-noise`` and ``--normalization`` set those fields of
+``TrainConfig``.
 
 One thread, so that it can run beside a set build. Writes `OUT/probe.json` and prints a table.
 
@@ -48,6 +49,8 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=1,
                     help="policies sampled per path point (DDIM seeds 0..n-1), the rollouts split between them")
     ap.add_argument("--cond-noise", type=float, default=None, help="TrainConfig.cond_noise (default: the motion model's)")
+    ap.add_argument("--normalization", choices=("global", "token", "param"), default=None,
+                    help="TrainConfig.normalization (default: the motion model's, global)")
     ap.add_argument("--set", default="motions")
     args = ap.parse_args(argv)
 
@@ -76,6 +79,8 @@ def main(argv=None) -> int:
         settings["steps"] = args.steps
     if args.cond_noise is not None:
         settings["cond_noise"] = args.cond_noise
+    if args.normalization:
+        settings["normalization"] = args.normalization
     cfg = dm.TrainConfig.for_profile("full", **settings)
     t0 = time.time()
     resume = (args.out / "checkpoint.pt").is_file()
@@ -83,7 +88,7 @@ def main(argv=None) -> int:
     train_min = (pd.history[-1]["seconds"] if pd.history else time.time() - t0) / 60
     ts, labels = pd.train_set, motion_labels(pd.train_set)
     pcfg = IP.PathConfig(points=2, rollouts=args.rollouts, seconds=10.0)
-    out = dict(jobs=list(ts.labels), cond_noise=cfg.cond_noise, samples=args.samples, pca_by=args.pca_by, pca_scale=settings["pca_scale"], pca_k=cfg.pca_k, steps=pd.step, train_min=round(train_min, 1),
+    out = dict(jobs=list(ts.labels), cond_noise=cfg.cond_noise, normalization=cfg.normalization, samples=args.samples, pca_by=args.pca_by, pca_scale=settings["pca_scale"], pca_k=cfg.pca_k, steps=pd.step, train_min=round(train_min, 1),
                train_loss=pd.history[-1]["train_loss"] if pd.history else None, rollouts=args.rollouts,
                centres={}, own={}, paths={})  # fmt: skip
 
