@@ -15,7 +15,7 @@ own scores) or `--pca-by motion` (its motion's mean scores), and `--pca-scale`, 
 
 ``--samples n`` samples n policies per path point (DDIM seeds 0..n-1, the rollouts split between
 them) and records the training policy nearest to each: does the model pick one of the set's
-policies there, or make a new one? ``--cond-noise`` and ``--normalization`` set those fields of
+policies there, or make a new one? ``--cond-noise``, ``--normalization`` and ``--beta-end`` set those fields of
 ``TrainConfig``.
 
 One thread, so that it can run beside a set build. Writes `OUT/probe.json` and prints a table.
@@ -51,6 +51,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cond-noise", type=float, default=None, help="TrainConfig.cond_noise (default: the motion model's)")
     ap.add_argument("--normalization", choices=("global", "token", "param"), default=None,
                     help="TrainConfig.normalization (default: the motion model's, global)")
+    ap.add_argument("--beta-end", type=float, default=None,
+                    help="DiffusionConfig.beta_end (default: the paper's 1e-2, which leaves alpha-bar_T = 0.22)")
     ap.add_argument("--set", default="motions")
     args = ap.parse_args(argv)
 
@@ -59,6 +61,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     from pdlib.diffusion import baselines as B
     from pdlib.diffusion import dm
+    from pdlib.diffusion.ddpm import DiffusionConfig
     from pdlib.diffusion.interpolate import lerp
     from pdlib.figures import interpolation as IP
     from pdlib.figures import morphology as MO
@@ -81,6 +84,8 @@ def main(argv=None) -> int:
         settings["cond_noise"] = args.cond_noise
     if args.normalization:
         settings["normalization"] = args.normalization
+    if args.beta_end is not None:
+        settings["diffusion"] = DiffusionConfig(beta_end=args.beta_end)
     cfg = dm.TrainConfig.for_profile("full", **settings)
     t0 = time.time()
     resume = (args.out / "checkpoint.pt").is_file()
@@ -88,7 +93,7 @@ def main(argv=None) -> int:
     train_min = (pd.history[-1]["seconds"] if pd.history else time.time() - t0) / 60
     ts, labels = pd.train_set, motion_labels(pd.train_set)
     pcfg = IP.PathConfig(points=2, rollouts=args.rollouts, seconds=10.0)
-    out = dict(jobs=list(ts.labels), cond_noise=cfg.cond_noise, normalization=cfg.normalization, samples=args.samples, pca_by=args.pca_by, pca_scale=settings["pca_scale"], pca_k=cfg.pca_k, steps=pd.step, train_min=round(train_min, 1),
+    out = dict(jobs=list(ts.labels), cond_noise=cfg.cond_noise, normalization=cfg.normalization, beta_end=cfg.diffusion.beta_end, samples=args.samples, pca_by=args.pca_by, pca_scale=settings["pca_scale"], pca_k=cfg.pca_k, steps=pd.step, train_min=round(train_min, 1),
                train_loss=pd.history[-1]["train_loss"] if pd.history else None, rollouts=args.rollouts,
                centres={}, own={}, paths={})  # fmt: skip
 
