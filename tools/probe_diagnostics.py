@@ -1,9 +1,11 @@
-"""Two diagnostics of a motion-model checkpoint (docs/diffusion-notes.md, session 16), no rollouts:
+"""Diagnostics of a motion-model checkpoint (docs/diffusion-notes.md, session 16), no rollouts:
 
 * does the noisiest training input name its policy? ``draws`` times, a random training policy is
   noised to ``x_T = sqrt(abar_T) x0 + sqrt(1 - abar_T) eps`` (the schedule's last step) and
   assigned to the policy whose ``sqrt(abar_T) x0`` is nearest; the share assigned correctly (chance:
   1 / N). Near 1, the model never needs its condition;
+* at each training condition (DDIM seeds 0 and 1), the sample's distance to its policy; along
+  walk -> walk_fast between the cluster centres, the nearest training policy of DDIM seeds 0-3;
 * with ``cond_noise > 0``: along walk -> walk_fast and walk -> walk_slow between the cluster centres,
   the distance of the model's sample (DDIM seed 0) to the Gaussian-kernel weighted mean of the
   training policies at that condition (weights ``exp(-|c - c_i|^2 / 2 sigma^2)``), and of both to
@@ -50,11 +52,28 @@ def main(argv=None) -> int:
           f"{100 * hits / args.draws:.0f} % of {args.draws} draws (chance {100 / len(ts):.0f} %); nearest-neighbour "
           f"distance {np.median(gap.min(1)):.3g}, noise norm {np.sqrt((1 - abar) * x0.shape[1]):.3g} (normalised units)")
 
-    sigma = pd.cfg.cond_noise
+    th = ts.theta.astype(np.float64)
+    for seed in (0, 1):  # does it reproduce its set, and does the DDIM seed matter?
+        d = np.linalg.norm(pd.sample(pd.cond_of(ts), ddim_steps=50, seed=seed).astype(np.float64)[:, None] - th[None], axis=2)
+        own = np.diag(d)
+        print(f"step {pd.step}, DDIM seed {seed}: samples at the training conditions {own.min():.2f}-{own.max():.2f} "
+              f"from their policies (median {np.median(own):.2f}); nearest is its own policy for "
+              f"{int((d.argmin(1) == np.arange(len(th))).sum())} of {len(th)}")  # fmt: skip
     labels = set(motion_labels(ts))
+    if {"walk", "walk_fast"} <= labels:
+        ca, cb = MM.cluster_scores(pd, "walk"), MM.cluster_scores(pd, "walk_fast")
+        for s in (0.0, 0.4, 0.6, 1.0):
+            cond = pd.cond_from_raw(((1 - s) * ca + s * cb)[None])
+            smp = np.stack([pd.sample(cond, ddim_steps=50, seed=k)[0].astype(np.float64) for k in range(4)])
+            d = np.linalg.norm(smp[:, None] - th[None], axis=2)
+            near = ", ".join(f"{ts.labels[int(i)]} {d[k, i]:.2f}" for k, i in enumerate(d.argmin(1)))
+            print(f"walk -> walk_fast centres, s = {s:.1f}, DDIM seeds 0-3: nearest {near}; seeds 0 and 1 "
+                  f"{np.linalg.norm(smp[0] - smp[1]):.2f} apart")  # fmt: skip
+
+    sigma = pd.cfg.cond_noise
     if sigma <= 0:
         return 0
-    c, th = pd.cond_of(ts).numpy().astype(np.float64), ts.theta.astype(np.float64)
+    c = pd.cond_of(ts).numpy().astype(np.float64)
     for a, b in (("walk", "walk_fast"), ("walk", "walk_slow")):
         if not {a, b} <= labels:
             continue
