@@ -191,9 +191,7 @@ if READY:
     display(Image(filename=str(paths_m[1])))
     rep_m = json.loads(paths_m[2].read_text())
     print(rep_m["check"])
-    (d0, d1), (r0, r1) = rep_m["own_range"]["dist"], rep_m["own_range"]["ratio"]
-    print(f"does the model reproduce its set? at the training conditions its samples are {d0:.2f}-{d1:.2f} from "
-          f"their policies, {100 * r0:.0f}-{100 * r1:.0f} % of the distance to the nearest other policy")
+    print("does the model reproduce its set?", MM.own_summary(rep_m))
     render.show_video(render.read_video(paths_m[4]), fps=30, title="generated, s = 0 ... 1")
 else:
     print("not ready: the motion set is still being built; rerun this section when it is")

@@ -54,11 +54,11 @@ def main(argv=None) -> int:
 
     th = ts.theta.astype(np.float64)
     for seed in (0, 1):  # does it reproduce its set, and does the DDIM seed matter?
-        d = np.linalg.norm(pd.sample(pd.cond_of(ts), ddim_steps=50, seed=seed).astype(np.float64)[:, None] - th[None], axis=2)
-        own = np.diag(d)
-        print(f"step {pd.step}, DDIM seed {seed}: samples at the training conditions {own.min():.2f}-{own.max():.2f} "
-              f"from their policies (median {np.median(own):.2f}); nearest is its own policy for "
-              f"{int((d.argmin(1) == np.arange(len(th))).sum())} of {len(th)}")  # fmt: skip
+        own = MM.own_precision(pd, seed=seed)
+        dist, ratio = [r["dist"] for r in own], max(r["ratio"] for r in own)
+        print(f"step {pd.step}, DDIM seed {seed}: samples at the training conditions {min(dist):.2f}-{max(dist):.2f} "
+              f"from their policies (median {np.median(dist):.2f}); at most {ratio:.3f} of the distance to the "
+              f"nearest other policy (below 0.5: every sample is nearest its own policy)")  # fmt: skip
     labels = set(motion_labels(ts))
     if {"walk", "walk_fast"} <= labels:
         ca, cb = MM.cluster_scores(pd, "walk"), MM.cluster_scores(pd, "walk_fast")

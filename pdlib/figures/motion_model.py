@@ -307,6 +307,13 @@ def own_precision(model, ddim_steps: int = 50, seed: int = 0) -> list[dict]:
             for j, m, d, o in zip(ts.labels, motion_labels(ts), dist, pair.min(1))]  # fmt: skip
 
 
+def own_summary(rep: dict) -> str:
+    """One line of a report's :func:`own_precision` range (for the printout, the gallery and notebook 05)."""
+    (d0, d1), (r0, r1) = rep["own_range"]["dist"], rep["own_range"]["ratio"]
+    return (f"at its {len(rep['own'])} training conditions: samples {d0:.2f}-{d1:.2f} from their policies "
+            f"({100 * r0:.0f}-{100 * r1:.0f} % of the distance to the nearest other)")  # fmt: skip
+
+
 def report(results: list[dict], pca, own: list[dict] | None = None) -> dict:
     """Per path :func:`pdlib.figures.interpolation.path_summary` and :func:`curvature`, and the
     issue's check on :data:`TARGET`'s pair (condition path); ``own``: :func:`own_precision`'s rows,
@@ -359,9 +366,7 @@ def make_fig13_16(profile: str) -> list[Path]:
         print(f"{r['label']}: worst falls {100 * r['max_fall_rate']:.1f} % at s = {r['worst_s']:g}; speed "
               f"{r['speed_ends'][0]:.2f} -> {r['speed_ends'][1]:.2f} m/s (Spearman {r['speed_spearman']:.2f}); "
               f"length/chord in 2-D PCA {r['curvature']['pca2']['length_over_chord']:.2f}")  # fmt: skip
-    (d0, d1), (r0, r1) = rep["own_range"]["dist"], rep["own_range"]["ratio"]
-    print(f"at the {len(rep['own'])} training conditions: samples {d0:.3f}-{d1:.3f} from their policies "
-          f"({r0:.3f}-{r1:.3f} of the distance to the nearest other)")  # fmt: skip
+    print(own_summary(rep))
     word = {True: "met", False: "NOT met", None: "not checked"}[rep["check"]["ok"]]
     print(f"{rep['check']['target']}: {word}")
     vids = fig14_video(model, seconds=4.0 if profile == "full" else 1.0)
@@ -379,7 +384,5 @@ def measured_fig13_16() -> str:
     parts = [f"{r['label']}: worst {100 * r['max_fall_rate']:.0f} % at s = {r['worst_s']:g}, length/chord "
              f"{r['curvature']['pca2']['length_over_chord']:.2f}" for r in rep["paths"]]  # fmt: skip
     if "own_range" in rep:
-        (d0, d1), (r0, r1) = rep["own_range"]["dist"], rep["own_range"]["ratio"]
-        parts.append(f"at its {len(rep['own'])} training conditions: samples {d0:.2f}-{d1:.2f} from their policies "
-                     f"({100 * r0:.0f}-{100 * r1:.0f} % of the distance to the nearest other)")  # fmt: skip
+        parts.append(own_summary(rep))
     return "; ".join(parts)
