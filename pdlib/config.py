@@ -64,18 +64,31 @@ def profile_scope(profile: str):
             os.environ["PDLIB_PROFILE"] = old
 
 
-def code_version() -> str:
-    """``pdlib <version>`` and, in a git checkout, the commit (``+dirty`` with local changes)."""
+# What a "-dirty" code version means: local changes to the code that makes policies. A set build
+# writes new policies and its manifest into the checkout it runs from, and the docs change beside
+# it; those are outputs, not code, and do not make the build's code dirty.
+CODE_PATHS = ("pdlib", "tools", "pyproject.toml", ":(exclude)pdlib/data/policies")
+
+
+def code_version(root: Path | None = None) -> str:
+    """``pdlib <version>`` and, in a git checkout, the commit, with ``-dirty`` where the code
+    (:data:`CODE_PATHS`: the package, its tools and its build file, not the shipped policies, the
+    docs or the notebooks) has uncommitted changes."""
     import subprocess
 
     from pdlib import __version__
 
-    root = repo_root()
+    root = repo_root() if root is None else Path(root)
     if root is None or not (root / ".git").exists():
         return f"pdlib {__version__}"
+
+    def git(*a: str) -> str:
+        return subprocess.run(["git", "-C", str(root), *a], capture_output=True, text=True, timeout=10).stdout.strip()
+
     try:
-        rev = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty"], capture_output=True,
-                             text=True, timeout=10).stdout.strip()  # fmt: skip
+        rev = git("describe", "--always")
+        if rev and git("status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS):
+            rev += "-dirty"
     except (OSError, subprocess.SubprocessError):
         rev = ""
     return f"pdlib {__version__}" + (f" ({rev})" if rev else "")

@@ -46,3 +46,33 @@ def test_quick_figures_never_go_to_the_committed_folder(monkeypatch, tmp_path):
     with pytest.raises(ValueError, match="unknown profile"):
         with config.profile_scope("medium"):
             pass
+
+
+def test_code_version_is_dirty_only_for_code_changes(tmp_path):
+    """A set build writes policies and its manifest into the checkout; that is output, not a code
+    change, so the code version stays clean; an edit under pdlib/ makes it dirty."""
+    import shutil
+    import subprocess
+
+    from pdlib.config import code_version
+
+    if shutil.which("git") is None:
+        pytest.skip("git is not installed")
+
+    def git(*a):
+        subprocess.run(["git", "-C", str(tmp_path), *a], check=True, capture_output=True)
+
+    for f in ("pyproject.toml", "pdlib/core.py", "pdlib/data/policies/s/manifest.json", "docs/notes.md"):
+        (tmp_path / f).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / f).write_text("0\n")
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "x")
+    clean = code_version(tmp_path)
+    assert clean.startswith("pdlib ") and clean.endswith(")") and "dirty" not in clean
+    (tmp_path / "pdlib/data/policies/s/manifest.json").write_text("1\n")
+    (tmp_path / "docs/notes.md").write_text("1\n")
+    (tmp_path / "pdlib/data/policies/s/new.policy").write_text("new\n")  # untracked output
+    assert code_version(tmp_path) == clean
+    (tmp_path / "pdlib/core.py").write_text("1\n")
+    assert code_version(tmp_path) == clean[:-1] + "-dirty)"
