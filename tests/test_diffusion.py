@@ -198,3 +198,16 @@ def test_condition_noise_is_seeded_validated_and_optional():
     for bad in (-0.1, float("nan")):
         with pytest.raises(ValueError, match="cond_noise"):
             TrainConfig(cond_noise=bad)
+
+
+def test_the_noise_schedule_can_be_given_as_a_dict():
+    """``TrainConfig(diffusion={...})`` (as a figure's settings give it) is the DiffusionConfig of
+    those fields, round-trips through ``state``, and is validated as one."""
+    from pdlib.diffusion.ddpm import DiffusionConfig
+    from pdlib.diffusion.dm import TrainConfig
+
+    cfg = TrainConfig(diffusion=dict(beta_end=0.1))
+    assert cfg.diffusion == DiffusionConfig(beta_end=0.1) and cfg.diffusion.num_steps == 300
+    assert TrainConfig.from_state(cfg.state()) == cfg
+    with pytest.raises(ValueError, match="beta"):
+        TrainConfig(diffusion=dict(beta_end=1.5))

@@ -117,6 +117,38 @@ def test_morphology_model_loads_a_matching_checkpoint_and_retrains_a_stale_one(t
     assert MO.model_checksum(other) != sha
 
 
+def test_an_interrupted_training_is_resumed_not_loaded_as_finished(tiny):
+    """A checkpoint written every ``ckpt_every`` steps is not a finished model: one left by an
+    interrupted run (the process killed at step 10 of 20) is trained on to its budget; a
+    checkpoint from before the flag existed counts as finished when it reached its budget."""
+    import shutil
+
+    import torch
+
+    from pdlib.diffusion.dm import PolicyDiffusion
+
+    root, spec, model = tiny
+    assert model.finished
+    run = root / "run_cut"
+    shutil.copytree(root / "run", run)
+    pd, opt = PolicyDiffusion.load(run / "checkpoint.pt")
+    pd.step, pd.finished, pd.history = 10, False, pd.history[:0]  # as a kill after the step-10 checkpoint leaves it
+    torch.save(dict(pd.state(), optimizer=opt), run / "checkpoint.pt")
+    logs = []
+    again = MO.morphology_model("quick", set_name=spec, out_dir=run, progress=False, log=logs.append, steps=20,
+                                val_every=20)  # fmt: skip
+    assert any("stopped at step 10 of 20: resuming" in m for m in logs)
+    assert again.step == 20 and again.finished and again.checkpoint_sha256 != model.checkpoint_sha256
+    legacy = pd.state()
+    legacy.pop("finished")
+    legacy["step"] = 20
+    torch.save(legacy, run / "checkpoint.pt")
+    assert PolicyDiffusion.load(run / "checkpoint.pt")[0].finished
+    legacy["step"] = 10
+    torch.save(legacy, run / "checkpoint.pt")
+    assert not PolicyDiffusion.load(run / "checkpoint.pt")[0].finished
+
+
 def test_compare_methods_end_to_end_with_a_missing_rl_policy(tiny, figdir, monkeypatch):
     root, spec, model = tiny
     cfg = MO.CompareConfig(rollouts=3, seconds=1.5, fmd_stride=4, ddim_steps=4, bodies=("A+D", "A+J"))

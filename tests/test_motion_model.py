@@ -55,8 +55,10 @@ def test_the_model_is_conditioned_on_pca_scores_and_knows_the_cluster_centres(ti
     assert model.condition.kind == "pca" and 1 <= model.condition.k <= 12
     # every policy trains it (paper Table 1: validation N/A): k = N - 1 components of 6 policies
     assert len(model.train_set) == 6 and model.val_set is None and model.condition.k == 5
-    # each policy at its own scores, all components on one scale (MM.TRAIN; docs/diffusion-notes.md)
-    assert model.condition.by == "policy" and model.condition.scale == "common"
+    # each seed at its motion's centre, all components on one scale, per-number normalisation and a
+    # schedule that reaches noise (MM.TRAIN; docs/diffusion-notes.md)
+    assert model.condition.by == "motion" and model.condition.scale == "common"
+    assert model.cfg.normalization == "param" and model.cfg.diffusion.beta_end == 0.1
     from pdlib.policyset.pca import motion_labels
 
     labels = motion_labels(model.train_set)
@@ -101,12 +103,19 @@ def test_paths_report_curvature_and_figures(tiny, figdir, monkeypatch):
     assert c["pca2"]["length_over_chord"] == pytest.approx(1.0, abs=1e-6) and c["pca2"]["max_deviation_rel"] < 1e-6
     own = MM.own_precision(model, ddim_steps=4)
     ts = model.train_set
-    assert [r["job"] for r in own] == ts.labels
-    sample = model.sample(model.cond_of(ts), ddim_steps=4, seed=0)
-    for i, r in enumerate(own):  # against the distances computed here, one by one
-        others = [np.linalg.norm(ts.theta[i].astype(float) - ts.theta[j]) for j in range(len(ts)) if j != i]
-        assert r["dist"] == pytest.approx(np.linalg.norm(sample[i].astype(float) - ts.theta[i]), abs=1e-3)
-        assert r["nearest_other"] == pytest.approx(min(others), abs=1e-3)
+    assert [r["asked"] for r in own] == ts.labels
+    cond = model.cond_of(ts)
+    for r in sorted({r["seed"] for r in own}):  # against the distances computed here, one by one
+        idx = [i for i, x in enumerate(own) if x["seed"] == r]
+        sample = model.sample(cond[idx], ddim_steps=4, seed=r)
+        for i, th in zip(idx, sample):
+            d = [np.linalg.norm(th.astype(float) - t) for t in ts.theta]
+            j = int(np.argmin(d))
+            others = [np.linalg.norm(ts.theta[j].astype(float) - ts.theta[k]) for k in range(len(ts)) if k != j]
+            assert own[i]["job"] == ts.labels[j] and own[i]["dist"] == pytest.approx(d[j], abs=1e-3)
+            assert own[i]["nearest_other"] == pytest.approx(min(others), abs=1e-3)
+    # by motion the two seeds of a motion share a condition, and are sampled with DDIM seeds 0 and 1
+    assert sorted(r["seed"] for r in own) == [0, 0, 0, 1, 1, 1]
     rep = MM.report(res, pca, own)
     json.dumps(rep)
     assert rep["own_range"]["dist"] == [min(r["dist"] for r in own), max(r["dist"] for r in own)]
@@ -130,3 +139,44 @@ def test_end_policies_name_the_build_command_when_missing(tiny):
     assert a.motion == "walk" and b.motion == "punch"
     with pytest.raises(FileNotFoundError, match="pdlib set build"):
         MM.end_policies(spec, "walk", "punch", seed=3)
+
+
+def test_several_ddim_seeds_are_pooled_point_by_point(tiny):
+    """With samples = 2 each seed's condition path is measured, and pooled: at each s the fall
+    rate of all their rollouts and the median over all that stood; the check reads the pool and
+    reports each seed beside it."""
+    root, spec, model = tiny
+    import pdlib.figures.interpolation as ipm
+
+    cfg = IP.PathConfig(points=3, rollouts=2, seconds=1.0)
+    orig = ipm.PathConfig.for_profile
+    ipm.PathConfig.for_profile = classmethod(lambda cls, profile=None, **o: cfg)
+    try:
+        res = MM.paths(model, "quick", (("walk", "walk_fast"),), set_name=spec, cache=root / "cache2", progress=False,
+                       ddim_steps=4, samples=2)  # fmt: skip
+    finally:
+        ipm.PathConfig.for_profile = orig
+    assert [(r["method"], r.get("seeds")) for r in res] == [("condition", [0, 1]), ("condition_seed", [0]),
+                                                            ("condition_seed", [1]), ("direct", None)]
+    pooled, a, b = res[0], res[1], res[2]
+    assert not np.array_equal(a["thetas"], b["thetas"])  # two DDIM seeds, two paths
+    assert pooled["thetas"].shape == (2,) + a["thetas"].shape
+    for i, p in enumerate(pooled["points"]):
+        fell = a["points"][i]["per_rollout"]["fell"] + b["points"][i]["per_rollout"]["fell"]
+        assert p["rollouts"] == 4 and p["fall_rate"] == pytest.approx(np.mean(fell))
+        v = [x for q in (a, b) for x, f in zip(q["points"][i]["per_rollout"]["forward_speed"],
+                                                q["points"][i]["per_rollout"]["fell"]) if not f and x is not None]
+        assert p["forward_speed"] == (pytest.approx(np.median(v), abs=1e-6) if v else None)
+    assert pooled["key"]["settings"]["rollouts"] == 4
+    pca, _, _ = MM.set_pca(spec)
+    c = MM.curvature(pooled, pca)["pca2"]["length_over_chord"]
+    assert c == pytest.approx(np.median([MM.curvature(r, pca)["pca2"]["length_over_chord"] for r in (a, b)]))
+    rep = MM.report(res, pca)
+    chk = rep["check"]
+    assert chk["worst_fall_rate"] == max(p["fall_rate"] for p in pooled["points"])
+    assert [x["seed"] for x in chk["seeds"]] == [0, 1]
+    assert chk["seeds"][1]["worst_fall_rate"] == max(p["fall_rate"] for p in b["points"])
+    with pytest.raises(ValueError, match="samples"):
+        MM.paths(model, "quick", (("walk", "walk_fast"),), set_name=spec, samples=0)
+    with pytest.raises(ValueError, match="same grid"):
+        MM.pool([a, dict(b, s=[0.0, 1.0])], "x")

@@ -27,9 +27,10 @@ Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et 
   it breaks (two walks trained apart).
 
 **Time on the 2-core CPU:** `quick` about 1 minute (3 points x 8 rollouts of 4 s per path, one
-fine-tuned fast walk); `full` about 8 minutes (5 paths x 11 points x 64 rollouts of 10 s; a point
-took 7.7-8.4 s on the busy build machine; each point is cached in `runs/interpolation`, so a rerun
-takes seconds).
+fine-tuned fast walk); `full` about 30 minutes once the motion model is trained (about an hour
+of one core, kept in `runs/`): 5 paths of Figs. 22-23 and, for each of 3 pairs, 4 DDIM seeds'
+condition paths and one direct path, at 11 points x 64 rollouts of 10 s (a point took 7.7-8.4 s
+on the busy build machine); each point is cached in `runs/interpolation`, so a rerun takes seconds.
 
 > **The paper's claims (§5.3):** direct interpolation between independently trained policies of
 > neighbouring motions breaks in the middle (Fig. 13); the diffusion model conditioned on the
@@ -125,7 +126,7 @@ Pick a pair and move `s`: the interpolated policy is made, simulated for 4 s on 
 beside its reference (at 15 frames per second: rendering on the CPU is most of the wait).
 """)
 code(r"""
-from ipywidgets import Dropdown, FloatSlider
+from ipywidgets import Dropdown, FloatSlider, IntSlider
 
 PAIRS = {f"walk -> {job}": pol for job, pol in fast}
 PAIRS[ENDS["apart_label"]] = apart
@@ -158,8 +159,14 @@ md(r"""
 The paper's model is a DiT conditioned on the first 12 principal components of a motion set; a
 policy between two clusters is sampled at an interpolated condition `(1 - s) c_a + s c_b` (the
 clusters' mean scores), and its path through PCA space bends (Fig. 16), where direct
-interpolation between independently trained walk and fast walk breaks (Fig. 13). Both need the
-`motions` set (walk, walk_slow, walk_fast, run, punch, kick, crawl, jump x 5 seeds, from the
+interpolation between independently trained walk and fast walk breaks (Fig. 13). pdlib's model
+departs from the paper's settings in three measured ways (`pdlib.figures.motion_model.TRAIN`,
+docs/diffusion-notes.md): every seed of a motion is conditioned on its motion's centre, so that a
+condition names the motion's seeds and the model samples among them; each weight is normalised
+by its own spread; and the noise schedule ends at beta = 0.1, where the paper's (0.01) leaves
+22 % of the signal in the noisiest input, enough to name a training policy without reading the
+condition. With the paper's settings the samples between two walks were blends of seeds, and
+fell. Both need the `motions` set (walk, walk_slow, walk_fast, run, punch, kick, crawl, jump x 5 seeds, from the
 T-pose CNP). The full profile waits for the whole set; the quick one runs as soon as two walks and
 two fast walks are built (a smoke run of the same code). Its state now:
 """)
@@ -198,7 +205,10 @@ else:
 """)
 md(r"""
 A slider over s for the model: sample at the interpolated condition, simulate 4 s, show it, and
-mark where the sample sits in the set's PCA (the other points: the set's policies).
+mark where the sample sits in the set's PCA (the other points: the set's policies). The model is
+a sampler: a condition names a motion's seeds, not one policy, so the DDIM seed picks one of
+them (at a centre, mostly a training seed; between two centres, a policy of its own), and the
+measured curves above pool four seeds per point.
 """)
 code(r"""
 if READY:
@@ -206,10 +216,10 @@ if READY:
     pca_m, ps_m, labels_m = MM.set_pca()
     MPAIRS = {f"{a} -> {b}": (a, b) for a, b in (MM.PAIRS[:1] if PROFILE == "quick" else MM.PAIRS)}
 
-    def view_m(pair, s):
+    def view_m(pair, s, ddim_seed):
         t0 = time.perf_counter()
         a, b = MPAIRS[pair]
-        pol = MM.condition_policy(model_m, a, b, s)
+        pol = MM.condition_policy(model_m, a, b, s, seed=ddim_seed)
         render.show_video(render.policy_video(pol, seconds=SECONDS, seed=0, every=2), fps=15)
         pts, p = pca_m.project(ps_m, 2), pca_m.project(pol.theta[None], 2)[0]
         fig, ax = plt.subplots(figsize=(4, 3.2))
@@ -219,10 +229,13 @@ if READY:
         ax.scatter([p[0]], [p[1]], marker="*", s=160, color="k", label=f"s = {s:g}")
         ax.legend(fontsize=6)
         plt.show()
-        print(f"{pair}, s = {s:.2f}, clock {pol.motion}: {time.perf_counter() - t0:.1f} s")
+        d = np.linalg.norm(ps_m.theta - pol.theta[None], axis=1)
+        print(f"{pair}, s = {s:.2f}, DDIM seed {ddim_seed}, clock {pol.motion}: nearest set policy "
+              f"{ps_m.labels[int(d.argmin())]} ({d.min():.2f} away); {time.perf_counter() - t0:.1f} s")
 
     interact_view(view_m, pair=Dropdown(options=list(MPAIRS)),
-                  s=FloatSlider(min=0, max=1, step=0.1, value=0.5, continuous_update=False))
+                  s=FloatSlider(min=0, max=1, step=0.1, value=0.5, continuous_update=False),
+                  ddim_seed=IntSlider(min=0, max=7, value=0, continuous_update=False))
 """)
 md(r"""
 ## What we found

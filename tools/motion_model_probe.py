@@ -39,7 +39,7 @@ import numpy as np
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, type=Path, help="model folder (resumed when it holds a checkpoint)")
-    ap.add_argument("--pca-by", choices=("policy", "motion"), default="policy")
+    ap.add_argument("--pca-by", choices=("policy", "motion"), default=None, help="default: the motion model's (motion_model.TRAIN)")
     ap.add_argument("--pca-scale", choices=("component", "common"), default=None,
                     help="default: the motion model's (motion_model.TRAIN)")
     ap.add_argument("--jobs", nargs="+", help="train on these jobs of the set only (default: every built job)")
@@ -50,9 +50,9 @@ def main(argv=None) -> int:
                     help="policies sampled per path point (DDIM seeds 0..n-1), the rollouts split between them")
     ap.add_argument("--cond-noise", type=float, default=None, help="TrainConfig.cond_noise (default: the motion model's)")
     ap.add_argument("--normalization", choices=("global", "token", "param"), default=None,
-                    help="TrainConfig.normalization (default: the motion model's, global)")
+                    help="TrainConfig.normalization (default: the motion model's)")
     ap.add_argument("--beta-end", type=float, default=None,
-                    help="DiffusionConfig.beta_end (default: the paper's 1e-2, which leaves alpha-bar_T = 0.22)")
+                    help="DiffusionConfig.beta_end (default: the motion model's; the paper's 1e-2 leaves alpha-bar_T = 0.22)")
     ap.add_argument("--set", default="motions")
     args = ap.parse_args(argv)
 
@@ -77,7 +77,8 @@ def main(argv=None) -> int:
             return 2
         ps = ps.subset([ps.labels.index(j) for j in args.jobs])
     settings = dict(cond="pca", pca_k=min(12, len(ps) - 1), **MM.TRAIN, **MM.TRAIN_FULL)
-    settings.update(pca_by=args.pca_by, pca_scale=args.pca_scale or settings.get("pca_scale", "component"))
+    settings.update(pca_by=args.pca_by or settings.get("pca_by", "policy"),
+                    pca_scale=args.pca_scale or settings.get("pca_scale", "component"))
     if args.steps:
         settings["steps"] = args.steps
     if args.cond_noise is not None:
@@ -93,7 +94,7 @@ def main(argv=None) -> int:
     train_min = (pd.history[-1]["seconds"] if pd.history else time.time() - t0) / 60
     ts, labels = pd.train_set, motion_labels(pd.train_set)
     pcfg = IP.PathConfig(points=2, rollouts=args.rollouts, seconds=10.0)
-    out = dict(jobs=list(ts.labels), cond_noise=cfg.cond_noise, normalization=cfg.normalization, beta_end=cfg.diffusion.beta_end, samples=args.samples, pca_by=args.pca_by, pca_scale=settings["pca_scale"], pca_k=cfg.pca_k, steps=pd.step, train_min=round(train_min, 1),
+    out = dict(jobs=list(ts.labels), cond_noise=cfg.cond_noise, normalization=cfg.normalization, beta_end=cfg.diffusion.beta_end, samples=args.samples, pca_by=cfg.pca_by, pca_scale=settings["pca_scale"], pca_k=cfg.pca_k, steps=pd.step, train_min=round(train_min, 1),
                train_loss=pd.history[-1]["train_loss"] if pd.history else None, rollouts=args.rollouts,
                centres={}, own={}, paths={})  # fmt: skip
 
@@ -117,7 +118,7 @@ def main(argv=None) -> int:
                                  to_weight_mean=round(float(np.linalg.norm(th - mean)), 3), falls=falls(pol),
                                  weight_mean_falls=falls(mean_pol))  # fmt: skip
         print(m, "centre:", out["centres"][m], flush=True)
-        if args.pca_by == "policy" and m != "walk_slow":
+        if cfg.pca_by == "policy" and m != "walk_slow":
             for i in idx:
                 th, pol = sample(pd.condition.scores(ts.theta[[i]])[0], i, m, f"own-{i}")
                 out["own"][ts.labels[i]] = dict(dist=round(float(np.linalg.norm(th - ts.theta[i])), 3), falls=falls(pol))
@@ -150,7 +151,7 @@ def main(argv=None) -> int:
         if a in labels and b in labels:
             path(f"{a}->{b} centres", lambda s, seed: MM.condition_policy(pd, a, b, s, seed=seed))
     walks = [i for i, x in enumerate(labels) if x == "walk"]
-    if args.pca_by == "policy" and len(walks) >= 2:
+    if cfg.pca_by == "policy" and len(walks) >= 2:
         i, j = walks[:2]
         ci, cj = (pd.condition.scores(ts.theta[[k]])[0] for k in (i, j))
         path(f"{ts.labels[i]}->{ts.labels[j]} own scores", lambda s, seed: sample(lerp(ci, cj, s), i, "walk", "p", seed)[1])

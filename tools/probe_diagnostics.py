@@ -55,10 +55,9 @@ def main(argv=None) -> int:
     th = ts.theta.astype(np.float64)
     for seed in (0, 1):  # does it reproduce its set, and does the DDIM seed matter?
         own = MM.own_precision(pd, seed=seed)
-        dist, ratio = [r["dist"] for r in own], max(r["ratio"] for r in own)
-        print(f"step {pd.step}, DDIM seed {seed}: samples at the training conditions {min(dist):.2f}-{max(dist):.2f} "
-              f"from their policies (median {np.median(dist):.2f}); at most {ratio:.3f} of the distance to the "
-              f"nearest other policy (below 0.5: every sample is nearest its own policy)")  # fmt: skip
+        rng_ = {k: [min(r[k] for r in own), max(r[k] for r in own)] for k in ("dist", "ratio")}
+        print(f"step {pd.step}, DDIM seed {seed}: " + MM.own_summary(dict(own=own, own_range=rng_))
+              + f"; median distance {np.median([r['dist'] for r in own]):.2f}")
     labels = set(motion_labels(ts))
     if {"walk", "walk_fast"} <= labels:
         ca, cb = MM.cluster_scores(pd, "walk"), MM.cluster_scores(pd, "walk_fast")

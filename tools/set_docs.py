@@ -2,6 +2,7 @@
 summary the README's set line quotes.
 
     python tools/set_docs.py motions            # rewrite the tables, print the summary
+    python tools/set_docs.py motions --readme   # and put the summary in the README's line
     python tools/set_docs.py motions --check    # exit 1 if the tables are out of date
 
 The tables are the block after the line "Made by `pdlib set status SET --markdown` ..." up to the
@@ -15,11 +16,14 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+import textwrap
 from pathlib import Path
 
 from pdlib.policyset import builder
 
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "policy-sets.md"
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs" / "policy-sets.md"
+README = ROOT / "README.md"
 
 
 def summary(spec: builder.SetSpec, out: str | Path | None = None) -> str:
@@ -57,10 +61,24 @@ def refresh(text: str, name: str, table: str) -> str:
     return pat.sub(lambda m: m.group(1) + table + m.group(3), text, count=1)
 
 
+def readme_line(text: str, name: str, line: str) -> str:
+    """``text`` (the README) with the set's ``NAME (N of M built; ...`` summary, up to the ``;``
+    that follows its last motion's parenthesis, replaced by ``line``, wrapped as a list item."""
+    pat = re.compile(rf"{re.escape(name)} \(\d+ of \d+ built;.*?\)(?=[;)])", re.S)
+    m = pat.search(text)
+    if not m:
+        raise SystemExit(f"{README.name}: no '{name} (N of M built; ...' line to update")
+    start = text.rfind("\n", 0, m.start()) + 1
+    prefix = text[start : m.start()]  # the item's text before the summary, on the same line
+    wrapped = textwrap.fill(prefix + f"{name} ({line}", width=112, subsequent_indent="  ", break_on_hyphens=False)
+    return text[:start] + wrapped + text[m.end() :]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("set", help="set name (pdlib/data/sets/SET.toml)")
     ap.add_argument("--check", action="store_true", help="only say whether the docs' tables are current")
+    ap.add_argument("--readme", action="store_true", help="also write the summary into the README's line")
     a = ap.parse_args(argv)
     spec = builder.load_spec(a.set)
     text = DOCS.read_text()
@@ -71,7 +89,11 @@ def main(argv: list[str] | None = None) -> int:
     if new != text:
         DOCS.write_text(new)
         print(f"{DOCS.name}: {a.set} tables rewritten")
-    print(summary(spec))
+    line = summary(spec)
+    print(line)
+    if a.readme:
+        README.write_text(readme_line(README.read_text(), a.set, line))
+        print(f"{README.name}: {a.set} line rewritten")
     return 0
 
 

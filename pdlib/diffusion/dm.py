@@ -98,6 +98,8 @@ class TrainConfig:
     """Seed of the split, the initialisation and the training noise."""
 
     def __post_init__(self):
+        if isinstance(self.diffusion, dict):  # as from_state and the figures' settings give it
+            self.diffusion = DiffusionConfig(**self.diffusion)
         if not (np.isfinite(self.cond_noise) and self.cond_noise >= 0):
             raise ValueError(f"cond_noise is a standard deviation (>= 0), got {self.cond_noise!r}")
 
@@ -119,8 +121,6 @@ class TrainConfig:
 
     @classmethod
     def from_state(cls, s: dict) -> "TrainConfig":
-        s = dict(s)
-        s["diffusion"] = DiffusionConfig(**s["diffusion"])
         return cls(**s)
 
 
@@ -160,6 +160,9 @@ class PolicyDiffusion:
         self.diffusion = GaussianDiffusion(cfg.diffusion)
         self.history: list[dict] = []
         self.step = 0
+        self.finished = False
+        """True once training ended (its step budget or a validation plateau): a checkpoint written
+        on the way (every ``ckpt_every`` steps) is not a finished model"""
 
     # ---- data in the model's units -------------------------------------------------------
 
@@ -237,6 +240,7 @@ class PolicyDiffusion:
             "condition": self.condition.state(),
             "history": self.history,
             "step": self.step,
+            "finished": self.finished,
             "train_set": _ps_state(self.train_set),
             "val_set": _ps_state(self.val_set) if self.val_set is not None else None,
         }
@@ -282,6 +286,8 @@ class PolicyDiffusion:
             obj.diffusion = GaussianDiffusion(cfg.diffusion)
             obj.history = list(s["history"])
             obj.step = int(s["step"])
+            # written before the flag: finished if it reached its budget (or could stop at a plateau)
+            obj.finished = bool(s.get("finished", obj.step >= cfg.steps or cfg.plateau_patience > 0))
         except (KeyError, TypeError, RuntimeError) as e:
             raise ValueError(f"checkpoint {path} is incomplete or from another version ({e}); retrain") from None
         return obj, s.get("optimizer")
@@ -327,6 +333,7 @@ def train(
             raise FileNotFoundError(f"--resume: no checkpoint at {ckpt}; run without --resume to start")
         pd, opt_state = PolicyDiffusion.load(ckpt)
         pd.cfg.steps = max(cfg.steps, pd.step)  # a resumed run may be given a larger budget
+        pd.finished = False
         cfg = pd.cfg
     else:
         train_set, val_set = ps.split(cfg.val_fraction, seed=cfg.seed)
@@ -389,6 +396,7 @@ def train(
         if ckpt is not None and pd.step % cfg.ckpt_every == 0:
             pd.save(ckpt, opt)
     bar.close()
+    pd.finished = True
     if ckpt is not None:
         pd.save(ckpt, opt)
     pd.model.eval()

@@ -276,7 +276,8 @@ def plot_paths(results: list[dict], name: str = "fig13_14_interpolation"):
         ax.grid(alpha=0.3)
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(3, max(1, len(labels))), fontsize=8, frameon=False)
-    n = results[0]["key"]["settings"]["rollouts"] if results else 0
+    ns = sorted({r["key"]["settings"]["rollouts"] for r in results}) or [0]
+    n = str(ns[0]) if len(ns) == 1 else f"{ns[0]}-{ns[-1]}"
     fig.suptitle(f"Interpolating between two policies ({n} rollouts per point; medians over rollouts that did not fall)",
                  fontsize=11)  # fmt: skip
     rows = (len(labels) + 2) // 3

@@ -119,7 +119,8 @@ def morphology_model(profile: str | None = None, set_name=SET, out_dir=None, ret
     every training policy until the validation loss plateaus (``dm.TrainConfig.for_profile``;
     ``overrides`` change any field). With ``out_dir``, a checkpoint there made with the same
     config from the same policy files (names and SHA-256) is loaded instead of retrained
-    (``retrain`` forces training); the model then carries ``checkpoint_sha256``."""
+    (``retrain`` forces training), and one whose training was interrupted is resumed from it; the
+    model then carries ``checkpoint_sha256``."""
     from pdlib.diffusion import dm
     from pdlib.policyset import dataset as policyset
 
@@ -134,7 +135,8 @@ def morphology_model(profile: str | None = None, set_name=SET, out_dir=None, ret
 def train_or_load(ps, cfg, out_dir=None, retrain: bool = False, progress: bool = True, log=print):
     """A :class:`~pdlib.diffusion.dm.PolicyDiffusion` trained on the policy set ``ps`` with
     ``cfg``; with ``out_dir``, a checkpoint there made with the same config from the same policy
-    files (names and SHA-256) is loaded instead (``retrain`` forces training)."""
+    files (names and SHA-256) is loaded instead (``retrain`` forces training); one written on the
+    way by a training that was interrupted is resumed."""
     from pdlib.diffusion import dm, generate
 
     ckpt = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
@@ -142,10 +144,15 @@ def train_or_load(ps, cfg, out_dir=None, retrain: bool = False, progress: bool =
         pd = generate.load_model(ckpt)
         have = _fingerprint(pd.train_set) + (_fingerprint(pd.val_set) if pd.val_set is not None else [])
         if pd.cfg.state() == cfg.state() and sorted(have) == _fingerprint(ps):
-            if log:
-                log(f"diffusion model: loaded {ckpt} (step {pd.step}, {len(pd.train_set)} + "
-                    f"{len(pd.val_set) if pd.val_set else 0} policies)")  # fmt: skip
-            return pd
+            if pd.finished:
+                if log:
+                    log(f"diffusion model: loaded {ckpt} (step {pd.step}, {len(pd.train_set)} + "
+                        f"{len(pd.val_set) if pd.val_set else 0} policies)")  # fmt: skip
+                return pd
+            if log:  # an interrupted training: go on from its last checkpoint
+                log(f"diffusion model: {ckpt} stopped at step {pd.step} of {cfg.steps}: resuming")
+            dm.train(ps, cfg, out_dir=out_dir, resume=True, progress=progress, log=log)
+            return generate.load_model(ckpt)
         if log:
             log(f"diffusion model: {ckpt} was made from other policies or settings: training again")
     pd = dm.train(ps, cfg, out_dir=out_dir, progress=progress, log=log)

@@ -40,17 +40,28 @@ speed rises with s (Spearman >= 0.9)"""
 REPORT = "fig13_16_motion_model.json"
 
 
-TRAIN = dict(val_fraction=0.0, pca_scale="common")
-"""the motion model's settings in both profiles: every policy trains it (paper Table 1, "12 Motions
-Comb.": validation N/A). Its job is to reproduce each policy at its own condition and to be
-sampled between them, and a held-out policy would take a cluster's only seed in a small set.
-The PCA scores are brought to [-1, 1] by one factor for all components (``pca_scale="common"``),
-not each by its own min and max: measured on 10 motion policies (session 15,
-``tools/motion_model_probe.py``, docs/diffusion-notes.md), the per-component scaling's samples
-between two training conditions fell in 81-100 % of rollouts at every inner point; on one scale,
-walk -> fast walk between the cluster centres fell in 19, 12 and 12 % at s = 0.4, 0.6, 0.8. On 18
-policies that gain did not hold (38-100 % at the inner points); one scale is kept because it keeps
-the condition's geometry"""
+TRAIN = dict(val_fraction=0.0, pca_scale="common", pca_by="motion", normalization="param",
+             diffusion=dict(beta_end=0.1))
+"""the motion model's settings in both profiles, three of them departures from the paper, each
+measured (``tools/motion_model_probe.py``, docs/diffusion-notes.md, the probe sections):
+
+* every policy trains it (paper Table 1, "12 Motions Comb.": validation N/A);
+* ``pca_by="motion"``: every seed of a motion is conditioned on its motion's mean scores, so a
+  condition names a *distribution* (the motion's seeds) and the model is a sampler of it; with
+  each policy at its own scores (``"policy"``) a condition names one policy and the model was a
+  regression whose samples between two seeds were blends, and fell;
+* ``normalization="param"`` (each weight scaled by its own spread over the set) and
+  ``beta_end=0.1`` instead of the paper's 1e-2: with the paper's schedule the last step keeps
+  alpha-bar_T = 0.22 of the signal, so in 33,980 dimensions the noisiest training input still
+  names its policy and the model never has to read its condition; with 0.1, alpha-bar_T = 1.8e-7;
+* ``pca_scale="common"``: one factor for all components, so the condition keeps its geometry.
+
+Measured on the 27 policies built at the start of session 17 (10,000 steps, 4 DDIM seeds x 8
+rollouts per point): at the walk, fast-walk and slow-walk centres the four seeds returned
+different training seeds (0.13-0.16 from one), falling in 0, 0 and 12.5 % where the seeds'
+weight means fall in 100, 22 and 100 %; walk -> walk_fast fell in 9, 9, 16, 0, 0, 0 % at
+s = 0, 0.2, ..., 1. With the paper's settings (by policy, global normalisation, beta_end 1e-2)
+the same path fell in 6-100 % (24 policies, session 16)"""
 TRAIN_FULL = dict(steps=10000, plateau_patience=0)
 """the full profile's budget: a fixed 10,000 steps. Measured (docs/diffusion-notes.md): on 11
 motion policies (session 14), stopped at the validation plateau (step 1700), the samples at the
@@ -150,26 +161,72 @@ def end_policies(set_name: str, motion_a: str, motion_b: str, seed: int = 0):
     return out
 
 
+SAMPLES = {"quick": 1, "full": 4}
+"""DDIM seeds per condition path, per profile: the model is a sampler (a condition names a
+motion's seeds, :data:`TRAIN`), so each seed is a path of its own and a point's fall rate is
+measured on every seed's rollouts together (:func:`pool`)"""
+
+
 def paths(model, profile: str | None = None, pairs=PAIRS, set_name=MOTION_SET, cache=None, progress: bool = True,
-          seed: int = 0, ddim_steps: int = 50) -> list[dict]:  # fmt: skip
-    """For each pair: the condition path (sampled by the model) and the direct one (the set's
-    two seed-``seed`` policies, weight by weight), each measured point by point
-    (:func:`pdlib.figures.interpolation.measure_path`, cached). Each result also holds
-    ``"method"`` and ``"pair"``."""
+          seed: int = 0, ddim_steps: int = 50, samples: int | None = None) -> list[dict]:  # fmt: skip
+    """For each pair: the condition path of each of ``samples`` DDIM seeds (``seed``,
+    ``seed + 1``, ...; default :data:`SAMPLES`), the direct one (the set's two seed-``seed``
+    policies, weight by weight), each measured point by point
+    (:func:`pdlib.figures.interpolation.measure_path`, cached), and, with more than one DDIM seed,
+    the seeds' paths pooled (:func:`pool`). Each result also holds ``"method"`` (``"condition"``:
+    the pooled path, or the only seed's; ``"condition_seed"``: one seed's of several;
+    ``"direct"``), ``"pair"`` and, for condition paths, ``"seeds"``."""
     pd = MO._as_model(model)
     cfg = IP.PathConfig.for_profile(profile)
+    n = SAMPLES[get_profile(profile)] if samples is None else int(samples)
+    if n < 1:
+        raise ValueError(f"samples is a number of DDIM seeds (>= 1), got {samples!r}")
     out = []
     for a, b in pairs:
-        key = dict(model=MO.model_checksum(pd), seed=seed, ddim_steps=ddim_steps)
-        r = IP.measure_path(lambda s, a=a, b=b: condition_policy(pd, a, b, s, seed=seed, ddim_steps=ddim_steps), a, b, cfg,
-                            label=f"{a} -> {b}: condition (model)", cache=cache, key=key, progress=progress)  # fmt: skip
-        out.append(dict(r, method="condition", pair=[a, b]))
+        per_seed = []
+        for k in range(seed, seed + n):
+            key = dict(model=MO.model_checksum(pd), seed=k, ddim_steps=ddim_steps)
+            tag = "" if n == 1 else f", DDIM seed {k}"
+            r = IP.measure_path(lambda s, a=a, b=b, k=k: condition_policy(pd, a, b, s, seed=k, ddim_steps=ddim_steps), a, b,
+                                cfg, label=f"{a} -> {b}: condition (model{tag})", cache=cache, key=key, progress=progress)  # fmt: skip
+            per_seed.append(dict(r, method="condition" if n == 1 else "condition_seed", pair=[a, b], seeds=[k]))
+        if n > 1:
+            out.append(dict(pool(per_seed, f"{a} -> {b}: condition (model, {n} DDIM seeds)"), method="condition",
+                            pair=[a, b], seeds=list(range(seed, seed + n))))  # fmt: skip
+        out += per_seed
         pa, pb = end_policies(set_name, a, b, seed)
         key = dict(a=IP.policy_id(pa), b=IP.policy_id(pb))
         r = IP.measure_path(lambda s, pa=pa, pb=pb: IP.weight_policy(pa, pb, s), a, b, cfg,
                             label=f"{a} -> {b}: weights (direct)", cache=cache, key=key, progress=progress)  # fmt: skip
         out.append(dict(r, method="direct", pair=[a, b]))
     return out
+
+
+def pool(results: list[dict], label: str) -> dict:
+    """Paths over the same grid (one per DDIM seed) as one: at each s every path's rollouts
+    together, the fall rate and the medians (over the rollouts that did not fall) recomputed from
+    the per-rollout records; ``thetas``: every path's policies, ``(paths, points, D)``."""
+    if not results or any(r["s"] != results[0]["s"] for r in results):
+        raise ValueError("pool needs one or more paths over the same grid of s")
+    points = []
+    for i, s in enumerate(results[0]["s"]):
+        per = [r["points"][i]["per_rollout"] for r in results]
+        fell = np.concatenate([p["fell"] for p in per]).astype(bool)
+
+        def med(k, per=per, fell=fell):
+            x = np.array([np.nan if v is None else v for p in per for v in p[k]], float)[~fell]
+            x = x[np.isfinite(x)]
+            return round(float(np.median(x)), 6) if len(x) else None
+
+        p0 = results[0]["points"][i]
+        points.append(dict(s=float(s), motion=p0["motion"], dtw_motion=p0["dtw_motion"], fall_rate=float(fell.mean()),
+                           forward_speed=med("forward_speed"), step_frequency=med("step_frequency"), dtw=med("dtw"),
+                           rollouts=int(len(fell))))  # fmt: skip
+    key = dict(results[0]["key"], pooled=[r["key"] for r in results])
+    key["settings"] = dict(key["settings"], rollouts=sum(len(r["points"][0]["per_rollout"]["fell"]) for r in results))
+    return dict(label=label, key=key, s=list(results[0]["s"]), points=points,
+                wall_s=round(sum(r.get("wall_s", 0.0) for r in results), 1),
+                thetas=np.stack([np.asarray(r["thetas"]) for r in results]))  # fmt: skip
 
 
 ####################################################################################################
@@ -189,10 +246,14 @@ def set_pca(set_name=MOTION_SET):
 
 def curvature(result: dict, pca) -> dict:
     """:func:`pdlib.diffusion.interpolate.path_curvature` of a path's policies in the set's 2-D
-    PCA (``pca2``) and in the full weight space (``theta``)."""
+    PCA (``pca2``) and in the full weight space (``theta``); of a pooled path (:func:`pool`,
+    ``thetas`` of shape ``(paths, points, D)``), each number's median over its paths."""
     from pdlib.diffusion.interpolate import path_curvature
 
     th = np.asarray(result["thetas"], np.float64)
+    if th.ndim == 3:
+        each = [curvature(dict(thetas=t), pca) for t in th]
+        return {sp: {k: float(np.median([e[sp][k] for e in each])) for k in each[0][sp]} for sp in ("pca2", "theta")}
     return dict(pca2=path_curvature(pca.project(th, 2)), theta=path_curvature(th))
 
 
@@ -228,9 +289,11 @@ def fig16(results: list[dict], pca, ps, labels, name: str = "fig16_pca_paths", e
         sel = [j for j, x in enumerate(labels) if x == m]
         ax.scatter(pts[sel, 0], pts[sel, 1], s=28, color=cmap(i % 10), label=m, alpha=0.8)
     for r in results:
+        if np.asarray(r["thetas"]).ndim == 3:  # a pooled path: its seeds' own paths are drawn
+            continue
         p = pca.project(np.asarray(r["thetas"], np.float64), 2)
         c = curvature(r, pca)["pca2"]["length_over_chord"]
-        ax.plot(p[:, 0], p[:, 1], "-" if r["method"] == "condition" else "--", marker="o", ms=2.5, lw=1.2,
+        ax.plot(p[:, 0], p[:, 1], "--" if r["method"] == "direct" else "-", marker="o", ms=2.5, lw=1.2,
                 label=f"{r['label']} (length/chord {c:.2f})")  # fmt: skip
     for label, th in extra:
         p = pca.project(np.asarray(th, np.float64), 2)
@@ -290,28 +353,54 @@ def fig14_video(model, a: str = "walk", b: str = "walk_fast", s_values=(0.0, 0.2
 
 
 def own_precision(model, ddim_steps: int = 50, seed: int = 0) -> list[dict]:
-    """Does the model reproduce its set? Each training policy sampled at its own condition: the
-    sample's distance to it (``dist``) beside the distance from the policy to its nearest other
-    training policy (``nearest_other``, the scale of the set) and their ratio. A model whose
-    samples at the training conditions are not their policies cannot be read between them."""
+    """Does the model reproduce its set? Each training policy's condition sampled (DDIM seed
+    ``seed`` + the policy's index among those sharing its condition, so that a condition shared
+    by a motion's seeds is sampled once per seed), and the sample compared with the training
+    policy nearest to it (``job``): their distance (``dist``) beside the distance from that policy
+    to its nearest other training policy (``nearest_other``, the scale of the set), their ratio,
+    and whether it is of the condition's motion (``same_motion``). ``asked``: the policy whose
+    condition was sampled. Conditioned by policy, a good model gives ``job == asked``; by motion,
+    its samples at a centre are several seeds of that motion, not one blend of them."""
     from pdlib.policyset.pca import motion_labels
 
     pd = MO._as_model(model)
     ts = pd.train_set
-    theta = pd.sample(pd.cond_of(ts), ddim_steps=ddim_steps, seed=seed).astype(np.float64)
+    cond = pd.cond_of(ts)
+    labels = motion_labels(ts)
     ref = ts.theta.astype(np.float64)
     pair = np.linalg.norm(ref[:, None] - ref[None], axis=2)
     np.fill_diagonal(pair, np.inf)
-    dist = np.linalg.norm(theta - ref, axis=1)
-    return [dict(job=j, motion=m, dist=round(float(d), 4), nearest_other=round(float(o), 4), ratio=round(float(d / o), 4))
-            for j, m, d, o in zip(ts.labels, motion_labels(ts), dist, pair.min(1))]  # fmt: skip
+    rank, seen = [], {}
+    for c in cond:  # the how-manieth policy with this condition
+        k = np.asarray(c, np.float32).tobytes()
+        rank.append(seen.get(k, 0))
+        seen[k] = rank[-1] + 1
+    rows = []
+    for r in sorted(set(rank)):
+        idx = [i for i, x in enumerate(rank) if x == r]
+        theta = pd.sample(cond[idx], ddim_steps=ddim_steps, seed=seed + r).astype(np.float64)
+        for i, th in zip(idx, theta):
+            d = np.linalg.norm(ref - th, axis=1)
+            j = int(d.argmin())
+            rows.append((i, dict(asked=ts.labels[i], job=ts.labels[j], motion=labels[i], same_motion=labels[j] == labels[i],
+                                 dist=round(float(d[j]), 4), nearest_other=round(float(pair[j].min()), 4),
+                                 ratio=round(float(d[j] / pair[j].min()), 4), seed=seed + r)))  # fmt: skip
+    return [row for _, row in sorted(rows, key=lambda x: x[0])]
 
 
 def own_summary(rep: dict) -> str:
     """One line of a report's :func:`own_precision` range (for the printout, the gallery and notebook 05)."""
     (d0, d1), (r0, r1) = rep["own_range"]["dist"], rep["own_range"]["ratio"]
-    return (f"at its {len(rep['own'])} training conditions: samples {d0:.2f}-{d1:.2f} from their policies "
-            f"({100 * r0:.0f}-{100 * r1:.0f} % of the distance to the nearest other)")  # fmt: skip
+    own = rep["own"]
+    if all(r.get("asked", r["job"]) == r["job"] for r in own):
+        return (f"at its {len(own)} training conditions: samples {d0:.2f}-{d1:.2f} from their policies "
+                f"({100 * r0:.0f}-{100 * r1:.0f} % of the distance to the nearest other)")  # fmt: skip
+    same = sum(bool(r.get("same_motion")) for r in own)
+    motions = sorted({r["motion"] for r in own})
+    distinct = sum(len({r["job"] for r in own if r["motion"] == m}) for m in motions)
+    return (f"{len(own)} samples at its {len(motions)} motion centres (one per training seed): {same} nearest a policy "
+            f"of their own motion, {d0:.2f}-{d1:.2f} from it ({100 * r0:.0f}-{100 * r1:.0f} % of that policy's distance "
+            f"to its nearest other); {distinct} distinct training policies among them")  # fmt: skip
 
 
 def report(results: list[dict], pca, own: list[dict] | None = None) -> dict:
@@ -321,6 +410,7 @@ def report(results: list[dict], pca, own: list[dict] | None = None) -> dict:
     rows = []
     for r in results:
         rows.append(dict(IP.path_summary(r), method=r["method"], pair=r["pair"], curvature=curvature(r, pca),
+                         **({"seeds": r["seeds"]} if "seeds" in r else {}),
                          points=[{k: p[k] for k in ("s", "motion", "fall_rate", "forward_speed", "step_frequency", "dtw")}
                                  for p in r["points"]]))  # fmt: skip
     a, b = TARGET["pair"]
@@ -332,6 +422,12 @@ def report(results: list[dict], pca, own: list[dict] | None = None) -> dict:
         check.update(worst_fall_rate=cond["max_fall_rate"], worst_s=cond["worst_s"], spearman=cond["speed_spearman"],
                      ok=bool(cond["max_fall_rate"] <= TARGET["max_fall_rate"]
                              and cond["speed_spearman"] >= TARGET["min_spearman"]))  # fmt: skip
+    each = [x for x in rows if x["method"] == "condition_seed" and x["pair"] == [a, b]]
+    if each:  # the check is on the seeds pooled; each seed's path beside it
+        check["seeds"] = [dict(seed=x["seeds"][0], worst_fall_rate=x["max_fall_rate"], worst_s=x["worst_s"],
+                               spearman=x["speed_spearman"],
+                               ok=bool(x["max_fall_rate"] <= TARGET["max_fall_rate"]
+                                       and x["speed_spearman"] >= TARGET["min_spearman"])) for x in each]  # fmt: skip
     if direct is not None:
         check["direct"] = dict(worst_fall_rate=direct["max_fall_rate"], worst_s=direct["worst_s"])
     settings = results[0]["key"]["settings"] if results else None
@@ -353,7 +449,7 @@ def make_fig13_16(profile: str) -> list[Path]:
     model = motion_model(profile, out_dir=model_dir(profile))
     pairs = PAIRS[:1] if profile == "quick" else PAIRS
     res = paths(model, profile, pairs, cache=MO.runs_dir() / "interpolation")
-    fig, png = IP.plot_paths(res, "fig13_14_interpolation")
+    fig, png = IP.plot_paths([r for r in res if r["method"] != "condition_seed"], "fig13_14_interpolation")
     plt.close(fig)
     pca, ps, labels = set_pca()
     fig, png16 = fig16(res, pca, ps, labels, extra=ft_lines())
@@ -368,9 +464,14 @@ def make_fig13_16(profile: str) -> list[Path]:
               f"length/chord in 2-D PCA {r['curvature']['pca2']['length_over_chord']:.2f}")  # fmt: skip
     print(own_summary(rep))
     word = {True: "met", False: "NOT met", None: "not checked"}[rep["check"]["ok"]]
-    print(f"{rep['check']['target']}: {word}")
+    print(f"{rep['check']['target']}: {word}" + _seeds_note(rep))
     vids = fig14_video(model, seconds=4.0 if profile == "full" else 1.0)
     return [png, png16, out, *vids]
+
+
+def _seeds_note(rep: dict) -> str:
+    seeds = rep["check"].get("seeds")
+    return f" (on the seeds pooled; {sum(x['ok'] for x in seeds)} of {len(seeds)} DDIM seeds meet it alone)" if seeds else ""
 
 
 def measured_fig13_16() -> str:
@@ -382,7 +483,7 @@ def measured_fig13_16() -> str:
         raise FileNotFoundError(f"{path.name} is not there yet: pdlib reproduce --only fig13_16")
     rep = json.loads(path.read_text())
     parts = [f"{r['label']}: worst {100 * r['max_fall_rate']:.0f} % at s = {r['worst_s']:g}, length/chord "
-             f"{r['curvature']['pca2']['length_over_chord']:.2f}" for r in rep["paths"]]  # fmt: skip
+             f"{r['curvature']['pca2']['length_over_chord']:.2f}" for r in rep["paths"] if r["method"] != "condition_seed"]  # fmt: skip
     if "own_range" in rep:
         parts.append(own_summary(rep))
     return "; ".join(parts)
