@@ -81,18 +81,18 @@ def test_condition_policy_runs_on_the_interpolated_clock(tiny):
     np.testing.assert_array_equal(mid.theta, again.theta)
 
 
+def tiny_paths(tiny, monkeypatch, cache: str, **kw):
+    """MM.paths on walk -> walk_fast of the tiny set, 3 points x 2 rollouts of 1 s."""
+    root, spec, model = tiny
+    cfg = IP.PathConfig(points=3, rollouts=2, seconds=1.0)
+    monkeypatch.setattr(IP.PathConfig, "for_profile", classmethod(lambda cls, profile=None, **o: cfg))
+    return MM.paths(model, "quick", (("walk", "walk_fast"),), set_name=spec, cache=root / cache, progress=False,
+                    ddim_steps=4, **kw)  # fmt: skip
+
+
 def test_paths_report_curvature_and_figures(tiny, figdir, monkeypatch):
     root, spec, model = tiny
-    import pdlib.figures.interpolation as ipm
-
-    cfg = IP.PathConfig(points=3, rollouts=2, seconds=1.0)
-    orig = ipm.PathConfig.for_profile
-    ipm.PathConfig.for_profile = classmethod(lambda cls, profile=None, **o: cfg)
-    try:
-        res = MM.paths(model, "quick", (("walk", "walk_fast"),), set_name=spec, cache=root / "cache", progress=False,
-                       ddim_steps=4)  # fmt: skip
-    finally:
-        ipm.PathConfig.for_profile = orig
+    res = tiny_paths(tiny, monkeypatch, "cache")
     assert [r["method"] for r in res] == ["condition", "direct"] and all(r["pair"] == ["walk", "walk_fast"] for r in res)
     assert [p["motion"] for p in res[0]["points"]] == ["walk", "walk@1.15x", "walk_fast"]
     pca, ps, labels = MM.set_pca(spec)
@@ -141,21 +141,12 @@ def test_end_policies_name_the_build_command_when_missing(tiny):
         MM.end_policies(spec, "walk", "punch", seed=3)
 
 
-def test_several_ddim_seeds_are_pooled_point_by_point(tiny):
+def test_several_ddim_seeds_are_pooled_point_by_point(tiny, monkeypatch):
     """With samples = 2 each seed's condition path is measured, and pooled: at each s the fall
     rate of all their rollouts and the median over all that stood; the check reads the pool and
     reports each seed beside it."""
     root, spec, model = tiny
-    import pdlib.figures.interpolation as ipm
-
-    cfg = IP.PathConfig(points=3, rollouts=2, seconds=1.0)
-    orig = ipm.PathConfig.for_profile
-    ipm.PathConfig.for_profile = classmethod(lambda cls, profile=None, **o: cfg)
-    try:
-        res = MM.paths(model, "quick", (("walk", "walk_fast"),), set_name=spec, cache=root / "cache2", progress=False,
-                       ddim_steps=4, samples=2)  # fmt: skip
-    finally:
-        ipm.PathConfig.for_profile = orig
+    res = tiny_paths(tiny, monkeypatch, "cache2", samples=2)
     assert [(r["method"], r.get("seeds")) for r in res] == [("condition", [0, 1]), ("condition_seed", [0]),
                                                             ("condition_seed", [1]), ("direct", None)]
     pooled, a, b = res[0], res[1], res[2]
