@@ -163,6 +163,8 @@ def test_several_ddim_seeds_are_pooled_point_by_point(tiny, monkeypatch):
     c = MM.curvature(pooled, pca)["pca2"]["length_over_chord"]
     assert c == pytest.approx(np.median([MM.curvature(r, pca)["pca2"]["length_over_chord"] for r in (a, b)]))
     rep = MM.report(res, pca)
+    lines = MM.summary_lines(rep).splitlines()
+    assert len(lines) == len(rep["paths"]) + 1 and "2 DDIM seeds meet it alone" in lines[-1]
     chk = rep["check"]
     assert chk["worst_fall_rate"] == max(p["fall_rate"] for p in pooled["points"])
     assert [x["seed"] for x in chk["seeds"]] == [0, 1]

@@ -438,15 +438,16 @@ def report(results: list[dict], pca, own: list[dict] | None = None) -> dict:
     return out
 
 
-def make_fig13_16(profile: str) -> list[Path]:
+def make_fig13_16(profile: str, model=None) -> list[Path]:
     """Train (or load) the motion model, measure every path (cached in ``runs/interpolation``),
-    draw Figs. 13-14 and 16, film Fig. 14 and write the report."""
+    draw Figs. 13-14 and 16, film Fig. 14 and write the report. ``model``: a motion model (or its
+    checkpoint) to measure instead, e.g. a probe's (``tools/motion_model_paths.py``)."""
     import matplotlib.pyplot as plt
 
     from pdlib.config import atomic_path, figures_dir
 
     profile = get_profile(profile)
-    model = motion_model(profile, out_dir=model_dir(profile))
+    model = motion_model(profile, out_dir=model_dir(profile)) if model is None else MO._as_model(model)
     pairs = PAIRS[:1] if profile == "quick" else PAIRS
     res = paths(model, profile, pairs, cache=MO.runs_dir() / "interpolation")
     fig, png = IP.plot_paths([r for r in res if r["method"] != "condition_seed"], "fig13_14_interpolation")
@@ -458,15 +459,22 @@ def make_fig13_16(profile: str) -> list[Path]:
     out = figures_dir() / REPORT
     with atomic_path(out) as tmp:
         tmp.write_text(json.dumps(rep, indent=1))
-    for r in rep["paths"]:
-        print(f"{r['label']}: worst falls {100 * r['max_fall_rate']:.1f} % at s = {r['worst_s']:g}; speed "
-              f"{r['speed_ends'][0]:.2f} -> {r['speed_ends'][1]:.2f} m/s (Spearman {r['speed_spearman']:.2f}); "
-              f"length/chord in 2-D PCA {r['curvature']['pca2']['length_over_chord']:.2f}")  # fmt: skip
-    print(own_summary(rep))
-    word = {True: "met", False: "NOT met", None: "not checked"}[rep["check"]["ok"]]
-    print(f"{rep['check']['target']}: {word}" + _seeds_note(rep))
+    print(summary_lines(rep))
     vids = fig14_video(model, seconds=4.0 if profile == "full" else 1.0)
     return [png, png16, out, *vids]
+
+
+def summary_lines(rep: dict) -> str:
+    """The report as lines: each path's worst fall rate, speed and curvature, the model's
+    precision on its set, and the issue's check."""
+    lines = [f"{r['label']}: worst falls {100 * r['max_fall_rate']:.1f} % at s = {r['worst_s']:g}; speed "
+             f"{r['speed_ends'][0]:.2f} -> {r['speed_ends'][1]:.2f} m/s (Spearman {r['speed_spearman']:.2f}); "
+             f"length/chord in 2-D PCA {r['curvature']['pca2']['length_over_chord']:.2f}" for r in rep["paths"]]  # fmt: skip
+    if "own_range" in rep:
+        lines.append(own_summary(rep))
+    word = {True: "met", False: "NOT met", None: "not checked"}[rep["check"]["ok"]]
+    lines.append(f"{rep['check']['target']}: {word}" + _seeds_note(rep))
+    return "\n".join(lines)
 
 
 def _seeds_note(rep: dict) -> str:
