@@ -273,36 +273,62 @@ def ft_lines(points: int = 11) -> list[tuple[str, np.ndarray]]:
             for job, f in IP.set_policies("walk_fast_from_set")]  # fmt: skip
 
 
+ZOOM = ("walk", "walk_fast", "walk_slow")
+"""the motions whose clusters :func:`fig16`'s right-hand panel zooms in on"""
+
+
 def fig16(results: list[dict], pca, ps, labels, name: str = "fig16_pca_paths", extra=()):
-    """The set's policies in its 2-D PCA coloured by motion, and every path through it (generated:
-    solid, direct: dashed), with each path's length over chord in the legend; ``extra``:
-    ``[(label, thetas)]`` of more paths, dotted (:func:`ft_lines`, Fig. 22)."""
+    """The set's policies in its 2-D PCA coloured by motion, and every path through it, one colour
+    per pair: each DDIM seed's generated path solid, the direct one dashed, the length over chord
+    in the legend (of a pooled path: the median over its seeds); ``extra``: ``[(label, thetas)]``
+    of more paths, dotted grey (:func:`ft_lines`, Fig. 22). Left: the whole set; right: zoomed on
+    the walks' clusters (:data:`ZOOM`)."""
     import matplotlib.pyplot as plt
 
     from pdlib.figures import plots
 
     pts = pca.project(ps, 2)
-    fig, ax = plt.subplots(figsize=(7.5, 6))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5.6))
     motions = sorted(set(labels))
-    cmap = plt.get_cmap("tab10")
-    for i, m in enumerate(motions):
-        sel = [j for j, x in enumerate(labels) if x == m]
-        ax.scatter(pts[sel, 0], pts[sel, 1], s=28, color=cmap(i % 10), label=m, alpha=0.8)
+    mc, pc = plt.get_cmap("tab10"), plt.get_cmap("Dark2")
+    pairs = list(dict.fromkeys(tuple(r["pair"]) for r in results))
+    lines = []  # (xy, style, colour, label or None)
     for r in results:
-        if np.asarray(r["thetas"]).ndim == 3:  # a pooled path: its seeds' own paths are drawn
-            continue
-        p = pca.project(np.asarray(r["thetas"], np.float64), 2)
+        th = np.asarray(r["thetas"], np.float64)
         c = curvature(r, pca)["pca2"]["length_over_chord"]
-        ax.plot(p[:, 0], p[:, 1], "--" if r["method"] == "direct" else "-", marker="o", ms=2.5, lw=1.2,
-                label=f"{r['label']} (length/chord {c:.2f})")  # fmt: skip
+        colour = pc(pairs.index(tuple(r["pair"])) % 8)
+        if th.ndim == 3:  # a pooled path: its seeds' paths, labelled once with the median
+            for k, t in enumerate(th):
+                lab = f"{r['label']} (length/chord, median {c:.2f})" if k == 0 else None
+                lines.append((pca.project(t, 2), "-", colour, lab))
+        elif r["method"] != "condition_seed" or not any(x["method"] == "condition" and x["pair"] == r["pair"]
+                                                          and np.asarray(x["thetas"]).ndim == 3 for x in results):  # fmt: skip
+            lines.append((pca.project(th, 2), "--" if r["method"] == "direct" else "-", colour,
+                          f"{r['label']} (length/chord {c:.2f})"))  # fmt: skip
     for label, th in extra:
-        p = pca.project(np.asarray(th, np.float64), 2)
-        ax.plot(p[:, 0], p[:, 1], ":", marker="o", ms=2.0, lw=1.2, label=label)
-    ax.set_xlabel(f"PC1 ({100 * pca.explained_variance_ratio[0]:.0f} %)")
-    ax.set_ylabel(f"PC2 ({100 * pca.explained_variance_ratio[1]:.0f} %)")
-    ax.legend(fontsize=6, loc="best")
-    ax.set_title("Paths between motions in the motion set's 2-D PCA (cf. paper Figs. 16, 22)", fontsize=10)
-    fig.tight_layout()
+        lines.append((pca.project(np.asarray(th, np.float64), 2), ":", "0.45", label))
+    for ax in axes:
+        for i, m in enumerate(motions):
+            sel = [j for j, x in enumerate(labels) if x == m]
+            ax.scatter(pts[sel, 0], pts[sel, 1], s=30, color=mc(i % 10), label=m, alpha=0.55, zorder=1)
+        for xy, style, colour, lab in lines:
+            ax.plot(xy[:, 0], xy[:, 1], style, color=colour, marker="o", ms=2.2, lw=1.1, label=lab, zorder=2)
+        ax.set_xlabel(f"PC1 ({100 * pca.explained_variance_ratio[0]:.0f} %)")
+        ax.set_ylabel(f"PC2 ({100 * pca.explained_variance_ratio[1]:.0f} %)")
+        ax.grid(alpha=0.25)
+    axes[0].set_title("the motion set", fontsize=10)
+    near = np.array([labels[j] in ZOOM for j in range(len(labels))])
+    if near.any():
+        lo, hi = pts[near].min(0), pts[near].max(0)
+        pad = 0.15 * np.maximum(hi - lo, 1e-9)
+        axes[1].set_xlim(lo[0] - pad[0], hi[0] + pad[0])
+        axes[1].set_ylim(lo[1] - pad[1], hi[1] + pad[1])
+    axes[1].set_title(f"zoomed on the clusters of {', '.join(ZOOM)}", fontsize=10)
+    handles, labs = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labs, loc="lower center", ncol=3, fontsize=7, frameon=False)
+    fig.suptitle("Paths between motions in the motion set's 2-D PCA (cf. paper Figs. 16, 22)", fontsize=11)
+    rows = (len(labs) + 2) // 3
+    fig.tight_layout(rect=(0, min(0.6, 0.035 * rows), 1, 1))
     return fig, plots.save_figure(fig, name)
 
 
