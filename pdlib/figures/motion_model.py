@@ -2,8 +2,10 @@
 
 The motion-combination model (Table 1, "12 Motions Comb.") is a DiT trained on the motion set
 (``motions``: eight motion types x 5 trainings, all from the T-pose CNP), conditioned not on a
-one-hot motion label but on each policy's first ``k = 12`` principal-component scores
-(:class:`pdlib.diffusion.conditions.PCACondition`, the PCA of notebook 01). A policy *between*
+one-hot motion label but on the first ``k = 12`` principal-component scores of the set
+(:class:`pdlib.diffusion.conditions.PCACondition`, the PCA of notebook 01): every policy at its
+motion's mean scores, so that a condition names a motion's seeds and the model samples among
+them (:data:`TRAIN` says why, with the numbers). A policy *between*
 two motions is sampled at the interpolated condition ``(1 - s) c_a + s c_b``, where ``c_a`` and
 ``c_b`` are the mean scores of the two motions' clusters (:func:`condition_policy`). The paper
 shows a gradual change from slow walk to fast walk where direct weight interpolation of two
