@@ -346,8 +346,9 @@ def train(
     x0_all, cond_all = pd.x0_of(pd.train_set), pd.cond_of(pd.train_set)  # (N, D), (N, C)
     g = torch.Generator().manual_seed(cfg.seed * 1000003 + pd.step)
     if log:
-        log(f"dm train: {pd.train_set.describe()} (+{len(pd.val_set) if pd.val_set else 0} val); "
-            f"DiT {cfg.size} {sum(p.numel() for p in model.parameters()):,} params; target {cfg.diffusion.target}")  # fmt: skip
+        by = f", by {pd.condition.by}" if getattr(pd.condition, "by", None) else ""
+        log(f"dm train: {pd.train_set.describe()} (+{len(pd.val_set) if pd.val_set else 0} val); the model reads "
+            f"{pd.condition.dim} condition columns ({cfg.cond}{by}); DiT {cfg.size} {sum(p.numel() for p in model.parameters()):,} params; target {cfg.diffusion.target}")  # fmt: skip
 
     best, stale, t0, running = float("inf"), 0, time.time(), []
     wall0 = pd.history[-1]["seconds"] if pd.history else 0.0
