@@ -94,18 +94,23 @@ def code_version(root: Path | None = None) -> str:
     return f"pdlib {__version__}" + (f" ({rev})" if rev else "")
 
 
-@functools.lru_cache(maxsize=1)
 def software_versions() -> dict:
-    """What made a file, as policy files record it (``made_with``): :func:`code_version` and the
-    versions of Python, NumPy, PyTorch and MuJoCo. Read once per process."""
+    """What made a file, as policy files record it (``made_with``): :func:`code_version` (asked
+    anew each time: a set build's worker lives across commits) and the versions of Python, NumPy,
+    PyTorch and MuJoCo (read once per process)."""
+    return {"code": code_version(), **_library_versions()}
+
+
+@functools.lru_cache(maxsize=1)
+def _library_versions() -> dict:
     import platform
 
     import mujoco
     import numpy
     import torch
 
-    return {"code": code_version(), "python": platform.python_version(), "numpy": numpy.__version__,
-            "torch": torch.__version__, "mujoco": mujoco.__version__}  # fmt: skip
+    return {"python": platform.python_version(), "numpy": numpy.__version__, "torch": torch.__version__,
+            "mujoco": mujoco.__version__}  # fmt: skip
 
 
 def dataclass_fields(module: str, cls: str) -> dict[str, tuple[object, str]]:

@@ -76,3 +76,14 @@ def test_code_version_is_dirty_only_for_code_changes(tmp_path):
     assert code_version(tmp_path) == clean
     (tmp_path / "pdlib/core.py").write_text("1\n")
     assert code_version(tmp_path) == clean[:-1] + "-dirty)"
+
+
+def test_software_versions_ask_for_the_code_version_each_time(monkeypatch):
+    """A set build's worker process lives across commits: the code version a policy file records
+    is the one at the time it is written, not at the worker's start."""
+    from pdlib import config
+
+    for rev in ("pdlib 0.1.0 (aaaaaaa)", "pdlib 0.1.0 (bbbbbbb)"):
+        monkeypatch.setattr(config, "code_version", lambda rev=rev: rev)
+        v = config.software_versions()
+        assert v["code"] == rev and {"python", "numpy", "torch", "mujoco"} <= set(v)
