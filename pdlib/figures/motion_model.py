@@ -296,6 +296,8 @@ def fig16(results: list[dict], pca, ps, labels, name: str = "fig16_pca_paths", e
     pairs = list(dict.fromkeys(tuple(r["pair"]) for r in results))
     lines = []  # (xy, style, colour, label or None)
     for r in results:
+        if r["method"] == "condition_seed":  # one seed of several: drawn with their pooled path
+            continue
         th = np.asarray(r["thetas"], np.float64)
         c = curvature(r, pca)["pca2"]["length_over_chord"]
         colour = pc(pairs.index(tuple(r["pair"])) % 8)
@@ -303,8 +305,7 @@ def fig16(results: list[dict], pca, ps, labels, name: str = "fig16_pca_paths", e
             for k, t in enumerate(th):
                 lab = f"{r['label']} (length/chord, median {c:.2f})" if k == 0 else None
                 lines.append((pca.project(t, 2), "-", colour, lab))
-        elif r["method"] != "condition_seed" or not any(x["method"] == "condition" and x["pair"] == r["pair"]
-                                                          and np.asarray(x["thetas"]).ndim == 3 for x in results):  # fmt: skip
+        else:
             lines.append((pca.project(th, 2), "--" if r["method"] == "direct" else "-", colour,
                           f"{r['label']} (length/chord {c:.2f})"))  # fmt: skip
     for label, th in extra:
