@@ -97,6 +97,68 @@ def test_a_killed_build_resumes_and_loses_no_finished_iteration(tmp_path):
     assert list(man["jobs"]) == ["tpose-A-s0"] and man["jobs"]["tpose-A-s0"]["samples"] == done + 256
 
 
+def test_two_builders_of_one_set_at_once_share_its_jobs_and_lose_no_entry(tmp_path):
+    """Two `pdlib set build` processes on one set (two on a machine, one per cluster node): each job
+    is trained once, none fails on the other's lock, and the manifest lists every job with the file
+    it wrote (entries merged on disk, not one builder's copy written over the other's)."""
+    spec = tiny_spec(tmp_path, samples=8 * 32 * 3)
+    cmd = [sys.executable, "-m", "pdlib", "set", "build", str(spec), "--runs", str(tmp_path / "runs"), "--no-progress"]
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=300)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+    out = tmp_path / "tiny"
+    man = json.loads((out / "manifest.json").read_text())
+    assert sorted(man["jobs"]) == ["tpose-A+3D-s1", "tpose-A-s0", "tpose-B-s0"]
+    assert sets.check_manifest(man, out) is None  # every file has the SHA-256 its entry records
+    assert sum(b["jobs_finished"] for b in man["builds"]) == 3 and len({b["id"] for b in man["builds"]}) == len(man["builds"])
+    assert not any("failed" in o for o in outs), outs
+
+
+def test_a_job_held_or_finished_by_another_builder_is_skipped_not_failed(tmp_path):
+    spec = sets.load_spec(tiny_spec(tmp_path))
+    job = spec.jobs[0]
+    info = sets._set_info(spec)
+    run_dir = tmp_path / "runs" / job.name
+    with sets._job_lock(run_dir):  # another live process holds it
+        res = sets.run_job(job, info, tmp_path / "runs", 1, spec.eval)
+    assert res == {"job": job.name, "skipped": "running in another process"}
+    manifest = tmp_path / "manifest.json"
+    manifest.write_text(json.dumps({"set": "tiny", "jobs": {job.name: {}}}))
+    res = sets.run_job(job, info, tmp_path / "runs", 1, spec.eval, manifest)
+    assert res == {"job": job.name, "skipped": "finished by another builder"}
+    assert not (run_dir / "log.csv").exists()  # nothing was trained
+
+
+def test_a_finished_job_is_merged_into_the_manifest_another_builder_wrote_meanwhile(tmp_path, monkeypatch):
+    """The builder reads the manifest again before it adds a job: entries another builder wrote
+    after this one started stay, and a job already there keeps the file that was written first."""
+    import hashlib
+
+    spec = sets.load_spec(tiny_spec(tmp_path))
+    out = tmp_path / "tiny"
+    a, b, c = (j.name for j in spec.jobs)
+
+    def fake_result(name, blob):
+        e = dict(job=name, file=f"{name}.policy", sha256=hashlib.sha256(blob).hexdigest(), train_wall_s=1.0,
+                 train_cpu_s=1.0, fall_rate=0.0)  # fmt: skip
+        return {"job": name, "entry": e, "policy": blob, "log": "iteration\n"}
+
+    other = dict(id="other", wall_s=5.0, jobs_finished=1)
+
+    def fake_run_job(job, *args):
+        if job.name == a:  # meanwhile another builder finished c, and also a (first)
+            sets._merge_entry(spec, out, fake_result(c, b"c by the other"), other)
+            sets._merge_entry(spec, out, fake_result(a, b"a by the other"), other)
+        return fake_result(job.name, f"{job.name} by this one".encode())
+
+    monkeypatch.setattr(sets, "run_job", fake_run_job)
+    man = sets.build(spec, out=out, runs=tmp_path / "runs", only=[a, b], progress=False)
+    assert sorted(man["jobs"]) == sorted([a, b, c]) and man == json.loads((out / "manifest.json").read_text())
+    assert (out / f"{a}.policy").read_bytes() == b"a by the other" and (out / f"{b}.policy").read_bytes() == f"{b} by this one".encode()
+    sets.check_manifest(man, out)
+    assert [x["jobs_finished"] for x in man["builds"]] == [1, 1] and man["build_wall_s"] >= 5.0
+
+
 def test_a_corrupt_manifest_or_a_missing_file_is_an_error_and_is_left_alone(tmp_path, capsys):
     spec = tiny_spec(tmp_path)
     assert build(tmp_path, spec, "--only", "tpose-A-s0") == 0

@@ -30,7 +30,10 @@ pool of processes (``workers`` > 1, the cores split between them), or as Ray tas
 a local Ray, or ``ray_address`` for an existing cluster; ``pip install -e ".[ray]"``). All call
 the same :func:`run_job`. Killed at any moment, the same command resumes: finished jobs are
 skipped, unfinished ones resume from their checkpoints, the manifest is never half-written; a
-job whose run folder is locked by a live process is reported as running and left alone.
+job whose run folder is locked by a live process is reported as running and left alone. Several
+builders of one set may run at once (two on one machine, or one per node of a cluster that shares
+the set's folder): each takes the jobs no other one holds, and each finished job is merged into the
+manifest on disk under a lock (``.manifest.lock`` beside it), so no builder's entries are lost.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ import json
 import math
 import os
 import socket
+import sys
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -356,9 +360,58 @@ def _write_manifest(man: dict, out: Path) -> None:
         Path(tmp).write_text(json.dumps(man, indent=1, allow_nan=False) + "\n")
 
 
+MANIFEST_LOCK = ".manifest.lock"
+
+
+@contextlib.contextmanager
+def _manifest_lock(out: Path):
+    """An exclusive lock on the set's manifest (waits for another builder's write to end)."""
+    import fcntl
+
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / MANIFEST_LOCK, "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _merge_entry(spec: SetSpec, out: Path, res: dict, session: dict) -> dict | None:
+    """Write one finished job's policy file and log and add its entry and this build's session to
+    the manifest *on disk*, read again under the lock (another builder may have added jobs since
+    this one started). A job another builder already wrote is left as it is: returns None."""
+    entry = res["entry"]
+    with _manifest_lock(out):
+        man = read_manifest(out, spec)
+        if entry["job"] in man["jobs"]:
+            return None
+        with atomic_path(out / entry["file"]) as tmp:
+            Path(tmp).write_bytes(res["policy"])
+        with atomic_path(out / f"{entry['job']}.log.csv") as tmp:
+            Path(tmp).write_text(res["log"])
+        man["jobs"][entry["job"]] = entry
+        ids = [b.get("id") for b in man["builds"]]
+        if session["id"] in ids:
+            man["builds"][ids.index(session["id"])] = dict(session)
+        else:
+            man["builds"].append(dict(session))
+        man["build_wall_s"] = round(sum(b["wall_s"] for b in man["builds"]), 1)
+        man["train_wall_s_total"] = round(sum(x["train_wall_s"] for x in man["jobs"].values()), 1)
+        cpu = [x.get("train_cpu_s") for x in man["jobs"].values()]
+        man["train_cpu_s_total"] = round(sum(cpu), 1) if all(c is not None for c in cpu) else None
+        man["spec"], man["spec_sha256"] = spec.path.name, spec.sha256
+        _write_manifest(man, out)
+    return man
+
+
 ####################################################################################################
 # One job
 ####################################################################################################
+
+
+class JobRunning(SetError):
+    """The job's run folder is locked: another live process (another builder) is running it."""
 
 
 @contextlib.contextmanager
@@ -372,7 +425,7 @@ def _job_lock(run_dir: Path):
         fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         f.close()
-        raise SetError(f"{run_dir} is locked by another live process (is the set already being built?)") from None
+        raise JobRunning(f"{run_dir} is locked by another live process (is the set already being built?)") from None
     try:
         yield
     finally:
@@ -410,10 +463,13 @@ def thin_log(text: str, max_rows: int = MAX_LOG_ROWS) -> str:
     return buf.getvalue()
 
 
-def run_job(job: Job, set_info: dict, runs_dir: str | Path, threads: int | None, eval_cfg: dict) -> dict:
+def run_job(job: Job, set_info: dict, runs_dir: str | Path, threads: int | None, eval_cfg: dict,
+            manifest: str | Path | None = None) -> dict:
     """Train (or resume) one job, evaluate it, and return its manifest entry together with the
     policy file's bytes and its thinned log (the caller writes them: a Ray task may run on a
-    machine that does not share the set's folder). Errors come back as ``{"error": ...}``."""
+    machine that does not share the set's folder). Errors come back as ``{"error": ...}``; a job
+    that another live process is running, or that ``manifest`` (where readable) already lists
+    because another builder finished it, as ``{"skipped": why}``."""
     import torch
 
     from pdlib.evaluation import evaluate
@@ -424,6 +480,8 @@ def run_job(job: Job, set_info: dict, runs_dir: str | Path, threads: int | None,
     t0 = time.time()
     try:
         with _job_lock(run_dir):
+            if manifest is not None and job.name in _listed_jobs(Path(manifest)):
+                return {"job": job.name, "skipped": "finished by another builder"}
             torch.set_num_threads(1)
             args = parse_train_args(job.argv(run_dir, threads)[1:])  # without the word 'train'
             path = train_from_args(args, meta={"set": dict(set_info, job=job.name, split=job.split)})
@@ -435,6 +493,8 @@ def run_job(job: Job, set_info: dict, runs_dir: str | Path, threads: int | None,
             evaluate.store_summary(path, pol, s, seed=eval_cfg["seed"])
             blob = path.read_bytes()
             log = thin_log((run_dir / "log.csv").read_text())
+    except JobRunning:
+        return {"job": job.name, "skipped": "running in another process"}
     except Exception as e:  # noqa: BLE001 - reported per job; the other jobs go on
         return {"job": job.name, "error": f"{type(e).__name__}: {e}"}
     meta = P.loads(blob).meta
@@ -453,6 +513,14 @@ def run_job(job: Job, set_info: dict, runs_dir: str | Path, threads: int | None,
         train_seconds_this_call=round(t_train, 1),
     )  # fmt: skip
     return {"job": job.name, "entry": _finite(entry), "policy": blob, "log": log}
+
+
+def _listed_jobs(manifest: Path) -> set[str]:
+    """The jobs a manifest lists; none where it cannot be read (a Ray task on another machine)."""
+    try:
+        return set(json.loads(manifest.read_text())["jobs"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return set()
 
 
 def _finite(x):
@@ -581,12 +649,13 @@ def build(spec: SetSpec, workers: int = 1, ray: bool = False, ray_address: str |
     cores = os.cpu_count() or 1
     threads = max(1, cores // workers)
     runner = f"ray({ray_address or 'local'})" if ray else f"local x{workers}"
-    session = dict(started=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), runner=runner, workers=workers,
-                   threads_per_job=threads, host=socket.gethostname(), jobs_finished=0, wall_s=0.0)  # fmt: skip
+    started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    session = dict(id=f"{socket.gethostname()}:{os.getpid()}:{started}", started=started, runner=runner,
+                   workers=workers, threads_per_job=threads, host=socket.gethostname(), jobs_finished=0,
+                   wall_s=0.0)  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     if not todo:
         return man
-    man["builds"].append(session)
     t0 = time.time()
     bar = None
     if progress:
@@ -595,31 +664,32 @@ def build(spec: SetSpec, workers: int = 1, ray: bool = False, ray_address: str |
         bar = tqdm(total=len(spec.jobs), initial=len(man["jobs"]), unit="job", desc=f"set {spec.name}")
     failed = []
 
+    def note(text: str):  # under the progress bar, or on stderr (a build log) without one
+        bar.write(text) if bar is not None else print(text, file=sys.stderr, flush=True)
+
     def finish(res: dict):
         if "error" in res:
             failed.append(f"{res['job']}: {res['error']}")
-            if bar is not None:
-                bar.write(f"job {res['job']} failed: {res['error']}")
+            note(f"job {res['job']} failed: {res['error']}")
+            return
+        if "skipped" in res:
+            note(f"job {res['job']} skipped: {res['skipped']}")
             return
         e = res["entry"]
-        with atomic_path(out / e["file"]) as tmp:
-            Path(tmp).write_bytes(res["policy"])
-        with atomic_path(out / f"{e['job']}.log.csv") as tmp:
-            Path(tmp).write_text(res["log"])
-        man["jobs"][e["job"]] = e
         session["jobs_finished"] += 1
         session["wall_s"] = round(time.time() - t0, 1)
-        man["build_wall_s"] = round(sum(b["wall_s"] for b in man["builds"]), 1)
-        man["train_wall_s_total"] = round(sum(x["train_wall_s"] for x in man["jobs"].values()), 1)
-        cpu = [x.get("train_cpu_s") for x in man["jobs"].values()]
-        man["train_cpu_s_total"] = round(sum(cpu), 1) if all(c is not None for c in cpu) else None
-        man["spec"], man["spec_sha256"] = spec.path.name, spec.sha256
-        _write_manifest(man, out)
+        merged = _merge_entry(spec, out, res, session)
+        if merged is None:
+            session["jobs_finished"] -= 1
+            note(f"job {e['job']} skipped: another builder wrote it first")
+            return
+        man.clear()
+        man.update(merged)
         if bar is not None:
             bar.update(1)
             bar.set_postfix(last=e["job"], fall=f"{e['fall_rate']:.3f}", refresh=False)
 
-    args = [(j, info, runs, threads, spec.eval) for j in todo]
+    args = [(j, info, runs, threads, spec.eval, str(out / MANIFEST)) for j in todo]
     try:
         if ray:
             _run_ray(args, finish, ray_address, threads)
