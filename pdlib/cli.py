@@ -457,7 +457,7 @@ def _cmd_set(args: argparse.Namespace) -> int:
     if args.set_command == "build":
         use_ray = args.ray is not None
         man = sets.build(spec, workers=args.workers, ray=use_ray, ray_address=args.ray or None, out=args.out,
-                         runs=args.runs, only=args.only, progress=not args.no_progress)  # fmt: skip
+                         runs=args.runs, only=args.only, progress=not args.no_progress, threads=args.threads)  # fmt: skip
         done = sum(1 for j in spec.jobs if j.name in man["jobs"])
         print(f"set {spec.name}: {done}/{len(spec.jobs)} jobs done; manifest {Path(args.out or spec.default_out()) / sets.MANIFEST}")
         return 0
@@ -500,6 +500,8 @@ def _add_set(sub) -> None:
         q.add_argument("--runs", default=None, help="where the jobs' run folders go (default runs/sets/<name>)")
         if name == "build":
             q.add_argument("--workers", type=pos_int, default=1, help="jobs run at once; the cores are split between them")
+            q.add_argument("--threads", type=pos_int, default=None,
+                           help="MuJoCo threads per job (default: the cores over --workers; the policies do not depend on it)")
             q.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
                            help="run the jobs as Ray tasks: a local Ray, or the cluster at ADDRESS (e.g. auto)")
             q.add_argument("--only", nargs="+", default=None, metavar="JOB", help="build just these jobs")

@@ -102,7 +102,8 @@ def test_two_builders_of_one_set_at_once_share_its_jobs_and_lose_no_entry(tmp_pa
     is trained once, none fails on the other's lock, and the manifest lists every job with the file
     it wrote (entries merged on disk, not one builder's copy written over the other's)."""
     spec = tiny_spec(tmp_path, samples=8 * 32 * 3)
-    cmd = [sys.executable, "-m", "pdlib", "set", "build", str(spec), "--runs", str(tmp_path / "runs"), "--no-progress"]
+    cmd = [sys.executable, "-m", "pdlib", "set", "build", str(spec), "--runs", str(tmp_path / "runs"), "--no-progress",
+           "--threads", "1"]  # fmt: skip
     procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for _ in range(2)]
     outs = [p.communicate(timeout=300)[0] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], outs
@@ -112,6 +113,7 @@ def test_two_builders_of_one_set_at_once_share_its_jobs_and_lose_no_entry(tmp_pa
     assert sets.check_manifest(man, out) is None  # every file has the SHA-256 its entry records
     assert sum(b["jobs_finished"] for b in man["builds"]) == 3 and len({b["id"] for b in man["builds"]}) == len(man["builds"])
     assert not any("failed" in o for o in outs), outs
+    assert {b["threads_per_job"] for b in man["builds"]} == {1}
 
 
 def test_a_job_held_or_finished_by_another_builder_is_skipped_not_failed(tmp_path):

@@ -622,8 +622,9 @@ def time_left(rows: list[dict], workers: int = 2) -> dict | None:
 
 def build(spec: SetSpec, workers: int = 1, ray: bool = False, ray_address: str | None = None,
           out: str | Path | None = None, runs: str | Path | None = None, only: list[str] | None = None,
-          progress: bool = True) -> dict:
+          progress: bool = True, threads: int | None = None) -> dict:
     """Run every job of ``spec`` that is not finished (or just ``only`` these); returns the manifest.
+    ``threads``: MuJoCo threads per job (default: the cores split between the ``workers``).
 
     Raises :class:`SetError` before anything runs if the manifest is corrupt, a finished job's
     file is missing or changed, or a finished job was trained from another CNP file than the
@@ -647,7 +648,7 @@ def build(spec: SetSpec, workers: int = 1, ray: bool = False, ray_address: str |
             raise SetError(f"set {spec.name}: no jobs {unknown}")
     todo = [j for j in todo if not is_running(runs / j.name)]
     cores = os.cpu_count() or 1
-    threads = max(1, cores // workers)
+    threads = threads or max(1, cores // workers)
     runner = f"ray({ray_address or 'local'})" if ray else f"local x{workers}"
     started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     session = dict(id=f"{socket.gethostname()}:{os.getpid()}:{started}", started=started, runner=runner,
