@@ -1,7 +1,7 @@
 #!/bin/bash
 # The project's set-build queue on its 2-core machine, in the order the issues need the sets
 # (docs/policy-sets.md). Every step is resumable: after an interruption rerun this script and it
-# skips what is built and resumes the rest from checkpoints.
+# skips what is built and resumes the rest from checkpoints (and the figures from their caches).
 #     nohup tools/build_queue.sh > runs/build_queue.log 2>&1 &
 set -u
 cd "$(dirname "$0")/.." || exit 1
@@ -11,7 +11,7 @@ mkdir -p runs
 # same whatever the order.
 WALKS="jump-A-s1"
 for i in 2 3 4; do WALKS="$WALKS walk-A-s$i walk_slow-A-s$i walk_fast-A-s$i"; done
-for s in walk_morph walk_fast_ft walk_terrain walk_fast_from_set motions motions_ablation; do
+for s in walk_morph walk_fast_ft walk_terrain walk_fast_from_set motions; do
   echo "$(date -u +%FT%TZ) building $s"
   if [ "$s" = motions ]; then
     # shellcheck disable=SC2086
@@ -20,4 +20,16 @@ for s in walk_morph walk_fast_ft walk_terrain walk_fast_from_set motions motions
   fi
   pdlib set build "$s" --workers 2 --no-progress > "runs/${s}_build.log" 2>&1 || { echo "$s failed: see runs/${s}_build.log"; exit 1; }
 done
+# The motion set built: its figures (3, 5 and the motion model's 13-16, about 1.5 h on one core) while
+# one builder of the ablation takes the other core; then a second builder of the ablation on the
+# freed core (two builders of one set share its jobs and its manifest).
+echo "$(date -u +%FT%TZ) building motions_ablation (1 of 2 builders) and the motion set's figures"
+pdlib set build motions_ablation --workers 1 --threads 1 --no-progress > runs/motions_ablation_build.log 2>&1 &
+abl=$!
+OMP_NUM_THREADS=1 pdlib reproduce --only fig03 fig05 fig13_16 > runs/reproduce_motions.log 2>&1 ||
+  echo "reproduce fig03 fig05 fig13_16 failed: see runs/reproduce_motions.log"
+echo "$(date -u +%FT%TZ) figures done; building motions_ablation (2 of 2 builders)"
+pdlib set build motions_ablation --workers 1 --threads 1 --no-progress > runs/motions_ablation_build2.log 2>&1 ||
+  echo "motions_ablation (builder 2) failed: see runs/motions_ablation_build2.log"
+wait "$abl" || { echo "motions_ablation failed: see runs/motions_ablation_build.log"; exit 1; }
 echo "$(date -u +%FT%TZ) queue done"
