@@ -127,6 +127,14 @@ def test_paths_report_curvature_and_figures(tiny, figdir, monkeypatch):
     fig, path = MM.fig16(res, pca, ps, labels, extra=[("a straight line", line)])
     assert path == figdir / "fig16_pca_paths.png" and path.stat().st_size > 10_000
     assert any(ln.get_label() == "a straight line" and ln.get_linestyle() == ":" for ln in fig.axes[0].lines)
+    # the right panel: the walks' own 2-D PCA (fitted on the ZOOM motions' policies alone)
+    from pdlib.policyset import pca as PCA
+
+    theta = np.asarray(ps.theta, np.float64)
+    local = PCA.fit_pca(theta[[i for i, x in enumerate(labels) if x in MM.ZOOM]], 2)
+    walk = [c for c in fig.axes[1].collections if c.get_label() == "walk"][0].get_offsets()
+    np.testing.assert_allclose(walk, local.project(theta[[i for i, x in enumerate(labels) if x == "walk"]], 2))
+    assert "alone" in fig.axes[1].get_title()
     monkeypatch.setattr(IP, "ft_set", lambda: "walk_fast_ft")
     assert MM.ft_lines() == []  # base/walk's fine-tunings are not drawn in the motion set's PCA
     vids = MM.fig14_video(model, s_values=(0.0, 1.0), seconds=0.3, ddim_steps=4)

@@ -276,25 +276,31 @@ def ft_lines(points: int = 11) -> list[tuple[str, np.ndarray]]:
 
 
 ZOOM = ("walk", "walk_fast", "walk_slow")
-"""the motions whose clusters :func:`fig16`'s right-hand panel zooms in on"""
+"""the motions whose own 2-D PCA is :func:`fig16`'s right-hand panel"""
 
 
 def fig16(results: list[dict], pca, ps, labels, name: str = "fig16_pca_paths", extra=()):
     """The set's policies in its 2-D PCA coloured by motion, and every path through it, one colour
     per pair: each DDIM seed's generated path solid, the direct one dashed, the length over chord
-    in the legend (of a pooled path: the median over its seeds); ``extra``: ``[(label, thetas)]``
-    of more paths, dotted grey (:func:`ft_lines`, Fig. 22). Left: the whole set; right: zoomed on
-    the walks' clusters (:data:`ZOOM`)."""
+    (in the set's 2-D PCA) in the legend (of a pooled path: the median over its seeds); ``extra``:
+    ``[(label, thetas)]`` of more paths, dotted grey (:func:`ft_lines`, Fig. 22). Left: the whole
+    set; right: the same in the 2-D PCA of the :data:`ZOOM` motions' policies alone (in the set's
+    first two components the crawl, punch and kick set the axes and the walks overlap)."""
     import matplotlib.pyplot as plt
 
     from pdlib.figures import plots
+    from pdlib.policyset import pca as PCA
 
-    pts = pca.project(ps, 2)
-    fig, axes = plt.subplots(1, 2, figsize=(12, 5.6))
+    theta = np.asarray(ps.theta, np.float64)
+    near = np.array([x in ZOOM for x in labels])
+    local = PCA.fit_pca(theta[near], 2) if near.sum() >= 3 else None
+    views = [(pca, "the motion set", "PC")] + ([(local, f"the 2-D PCA of {', '.join(ZOOM)} alone ({near.sum()} "
+                                                 "policies)", "walks' PC")] if local is not None else [])  # fmt: skip
+    fig, axes = plt.subplots(1, len(views), figsize=(6 * len(views), 5.6), squeeze=False)
     motions = sorted(set(labels))
     mc, pc = plt.get_cmap("tab10"), plt.get_cmap("Dark2")
     pairs = list(dict.fromkeys(tuple(r["pair"]) for r in results))
-    lines = []  # (xy, style, colour, label or None)
+    lines = []  # (thetas, style, colour, label or None)
     for r in results:
         if r["method"] == "condition_seed":  # one seed of several: drawn with their pooled path
             continue
@@ -303,33 +309,31 @@ def fig16(results: list[dict], pca, ps, labels, name: str = "fig16_pca_paths", e
         colour = pc(pairs.index(tuple(r["pair"])) % 8)
         if th.ndim == 3:  # a pooled path: its seeds' paths, labelled once with the median
             for k, t in enumerate(th):
-                lab = f"{r['label']} (length/chord, median {c:.2f})" if k == 0 else None
-                lines.append((pca.project(t, 2), "-", colour, lab))
+                lines.append((t, "-", colour, f"{r['label']} (length/chord, median {c:.2f})" if k == 0 else None))
         else:
-            lines.append((pca.project(th, 2), "--" if r["method"] == "direct" else "-", colour,
-                          f"{r['label']} (length/chord {c:.2f})"))  # fmt: skip
+            lines.append((th, "--" if r["method"] == "direct" else "-", colour, f"{r['label']} (length/chord {c:.2f})"))
     for label, th in extra:
-        lines.append((pca.project(np.asarray(th, np.float64), 2), ":", "0.45", label))
-    for ax in axes:
+        lines.append((np.asarray(th, np.float64), ":", "0.45", label))
+    for ax, (view, title, pcname) in zip(axes[0], views):
+        pts = view.project(theta, 2)
         for i, m in enumerate(motions):
             sel = [j for j, x in enumerate(labels) if x == m]
             ax.scatter(pts[sel, 0], pts[sel, 1], s=30, color=mc(i % 10), label=m, alpha=0.55, zorder=1)
-        for xy, style, colour, lab in lines:
+        for th, style, colour, lab in lines:
+            xy = view.project(th, 2)
             ax.plot(xy[:, 0], xy[:, 1], style, color=colour, marker="o", ms=2.2, lw=1.1, label=lab, zorder=2)
-        ax.set_xlabel(f"PC1 ({100 * pca.explained_variance_ratio[0]:.0f} %)")
-        ax.set_ylabel(f"PC2 ({100 * pca.explained_variance_ratio[1]:.0f} %)")
+        ax.set_xlabel(f"{pcname}1 ({100 * view.explained_variance_ratio[0]:.0f} %)")
+        ax.set_ylabel(f"{pcname}2 ({100 * view.explained_variance_ratio[1]:.0f} %)")
+        ax.set_title(title, fontsize=10)
         ax.grid(alpha=0.25)
-    axes[0].set_title("the motion set", fontsize=10)
-    near = np.array([labels[j] in ZOOM for j in range(len(labels))])
-    if near.any():
-        lo, hi = pts[near].min(0), pts[near].max(0)
-        pad = 0.15 * np.maximum(hi - lo, 1e-9)
-        axes[1].set_xlim(lo[0] - pad[0], hi[0] + pad[0])
-        axes[1].set_ylim(lo[1] - pad[1], hi[1] + pad[1])
-    axes[1].set_title(f"zoomed on the clusters of {', '.join(ZOOM)}", fontsize=10)
-    handles, labs = axes[0].get_legend_handles_labels()
+        if view is local:  # the walks' own plane: the other motions project far off, the view stays on the walks
+            lo, hi = pts[near].min(0), pts[near].max(0)
+            pad = 0.15 * np.maximum(hi - lo, 1e-9)
+            ax.set_xlim(lo[0] - pad[0], hi[0] + pad[0])
+            ax.set_ylim(lo[1] - pad[1], hi[1] + pad[1])
+    handles, labs = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labs, loc="lower center", ncol=3, fontsize=7, frameon=False)
-    fig.suptitle("Paths between motions in the motion set's 2-D PCA (cf. paper Figs. 16, 22)", fontsize=11)
+    fig.suptitle("Paths between motions in 2-D PCAs of policy weights (cf. paper Figs. 16, 22)", fontsize=11)
     rows = (len(labs) + 2) // 3
     fig.tight_layout(rect=(0, min(0.6, 0.035 * rows), 1, 1))
     return fig, plots.save_figure(fig, name)
