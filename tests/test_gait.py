@@ -60,6 +60,45 @@ def test_gait_short_and_bad_input():
         gait.gait({"fell": np.zeros(2, bool)})
 
 
+def test_rollouts_gait_against_the_reference_over_the_same_span():
+    """gait() of recorded rollouts: the character's and its reference's speed and cadence over the
+    same time span (the reference cut to the rollout's length); a diverged rollout gives NaN, and
+    the summary's speed ratio compares each rollout with its own reference."""
+    from pdlib.evaluation import evaluate as E
+
+    fast, q = synthetic_walk(speed=1.2, steps_per_s=1.6, seconds=4.0)
+    slow, _ = synthetic_walk(speed=0.6, steps_per_s=1.6, seconds=8.0)
+    bad = fast.copy()
+    bad[5, 0, 0] = np.nan
+    rec = dict(sim_pos=[slow[:46], fast, bad], sim_quat=[q[:46], q, q], ref_pos=[fast, fast, fast], ref_quat=[q, q, q])
+    g = gait.gait(rec)
+    assert g["forward_speed"][:2] == pytest.approx([0.6, 1.2], rel=0.03) and np.isnan(g["forward_speed"][2])
+    assert g["ref_forward_speed"][:2] == pytest.approx([1.2, 1.2], rel=0.03)
+    assert g["step_frequency"][1] == g["ref_step_frequency"][1] == pytest.approx(1.6, rel=0.02)
+    assert np.isnan(g["step_frequency"][0]) and np.isnan(g["ref_step_frequency"][0])  # 1.5 s: too short for a cadence
+    s = E.gait_summary(dict(g, fell=np.array([False, False, False])))
+    assert s["speed_ratio_median"] == pytest.approx(np.median([0.5, 1.0]), rel=0.03)
+    assert s["forward_speed_median"] == pytest.approx(0.9, rel=0.03)
+    s = E.gait_summary(dict(g, fell=np.array([True, True, True])))
+    assert s["speed_ratio_median"] is None and s["forward_speed_median"] is None
+    still = dict(g, ref_forward_speed=np.array([0.05, 0.1, 0.0]), fell=np.zeros(3, bool))  # a motion in place
+    assert E.gait_summary(still)["speed_ratio_median"] is None
+
+
+def test_evaluation_reports_the_gait_of_a_walk_against_its_clip():
+    from pdlib.evaluation import evaluate as E
+    from pdlib.rl import policy as P
+
+    pol = P.load(P.resolve("base/walk"))
+    s = E.summary(pol, n=4, seconds=3.0, seed=0, motion_metrics=True)
+    clip = gait.clip_gait("walk")
+    assert s["ref_forward_speed_median"] == pytest.approx(clip["forward_speed"], rel=0.1)
+    assert s["ref_step_frequency_median"] == pytest.approx(clip["step_frequency"], rel=0.1)
+    assert 0.5 < s["speed_ratio_median"] < 1.5  # base/walk walks (1.6 % falls over 256 rollouts)
+    res = E.rollouts(pol, n=4, seconds=3.0, seed=0, record=True)
+    assert s["forward_speed_median"] == pytest.approx(float(np.median(res["forward_speed"][~res["fell"]])), abs=1e-5)
+
+
 def test_dominant_frequency_refines_between_bins():
     t = np.arange(300) * DT
     for f in (0.83, 1.37, 2.11):

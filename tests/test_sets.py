@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -159,6 +160,32 @@ def test_a_finished_job_is_merged_into_the_manifest_another_builder_wrote_meanwh
     assert (out / f"{a}.policy").read_bytes() == b"a by the other" and (out / f"{b}.policy").read_bytes() == f"{b} by this one".encode()
     sets.check_manifest(man, out)
     assert [x["jobs_finished"] for x in man["builds"]] == [1, 1] and man["build_wall_s"] >= 5.0
+
+
+def test_the_gait_backfill_writes_what_the_builder_records(tmp_path):
+    """tools/set_gait.py on entries built without the gait (older builders) gives the numbers the
+    builder now records itself (the same seeded evaluation rollouts); the files stay as they are."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import set_gait
+
+    spec_path = tiny_spec(tmp_path)
+    spec_path.write_text(spec_path.read_text().replace("seconds = 0.5", "seconds = 2.5").replace('motion = "tpose"', 'motion = "walk"')
+                         .replace('cnp = "base/tpose"', 'cnp = "base/walk"'))  # 256 samples from base/walk: it walks
+    assert build(tmp_path, spec_path, "--only", "walk-A-s0") == 0
+    out = tmp_path / "tiny"
+    man = json.loads((out / "manifest.json").read_text())
+    built = dict(man["jobs"]["walk-A-s0"])
+    assert set(set_gait.FIELDS) <= set(built) and built["ref_forward_speed"] > 0.5  # the walk clip moves ~1 m/s
+    assert built["forward_speed"] is not None and built["step_frequency"] is not None
+    for k in set_gait.FIELDS:  # as an older builder wrote it
+        del man["jobs"]["walk-A-s0"][k]
+    (out / "manifest.json").write_text(json.dumps(man, indent=1))
+    sha = P.file_sha256(out / "walk-A-s0.policy")
+    assert set_gait.main([str(spec_path), "--check"]) == 1
+    assert set_gait.main([str(spec_path), "--runs", str(tmp_path / "runs"), "--no-progress"]) == 0
+    again = json.loads((out / "manifest.json").read_text())["jobs"]["walk-A-s0"]
+    assert {k: again[k] for k in set_gait.FIELDS} == {k: built[k] for k in set_gait.FIELDS}
+    assert P.file_sha256(out / "walk-A-s0.policy") == sha and set_gait.main([str(spec_path), "--check"]) == 0
 
 
 def test_a_corrupt_manifest_or_a_missing_file_is_an_error_and_is_left_alone(tmp_path, capsys):

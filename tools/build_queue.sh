@@ -23,6 +23,8 @@ done
 # The motion set built: its figures (3, 5 and the motion model's 13-16, about 1.5 h on one core) while
 # one builder of the ablation takes the other core; then a second builder of the ablation on the
 # freed core (two builders of one set share its jobs and its manifest).
+# The motion set's builder started before the gait was recorded: add it (its own seeded rollouts again).
+python tools/set_gait.py motions --no-progress || { echo "tools/set_gait.py motions failed"; exit 1; }
 echo "$(date -u +%FT%TZ) building motions_ablation (1 of 2 builders) and the motion set's figures"
 pdlib set build motions_ablation --workers 1 --threads 1 --no-progress > runs/motions_ablation_build.log 2>&1 &
 abl=$!

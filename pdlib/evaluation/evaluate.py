@@ -19,6 +19,7 @@ import numpy as np
 
 from pdlib.body import motion as M
 from pdlib.evaluation import fmd as F
+from pdlib.evaluation import gait as G
 from pdlib.evaluation import metrics as Mx
 from pdlib.rl import policy as P
 from pdlib.sim import rollout as R
@@ -42,7 +43,9 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     ground, ``root_height`` for a root too far below the reference's, ``diverged`` for a
     simulation that blew up; one fall can have several causes), ``fall_rate``,
     ``fall_rate_defined``, ``mean_tracking_error``, ``wall_s``; with ``record``,
-    ``sim_pos``/``sim_quat``/``ref_pos``/``ref_quat`` lists of (T_i, 15, 3|4) body trajectories.
+    ``sim_pos``/``sim_quat``/``ref_pos``/``ref_quat`` lists of (T_i, 15, 3|4) body trajectories
+    and, from them, :func:`pdlib.evaluation.gait.gait`'s per-rollout forward speed and step
+    frequency of the character and of its reference over the same time span.
 
     With ``motion_metrics`` also ``dtw`` (n,) metres and ``fmd`` (paper Sec. 4). DTW protocol:
     each rollout's cube point cloud against the reference's over the *same time span* from the
@@ -69,8 +72,29 @@ def rollouts(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, 
     )  # fmt: skip
     if record:
         out.update(rec)
+        out.update(G.gait(rec))
     if motion_metrics:
         out.update(_motion_metrics(pol, rec, env_overrides, fell))
+    return out
+
+
+def gait_summary(res: dict) -> dict:
+    """``<key>_median`` of every :data:`pdlib.evaluation.gait.GAIT_KEYS` over the rollouts that
+    did not fall (None where none did, or none could be measured), and ``speed_ratio_median``:
+    the median of each such rollout's forward speed over its reference's, for rollouts whose
+    reference moves at 0.2 m/s or more (None for a motion in place: punch, kick, jump)."""
+    ok = ~np.asarray(res["fell"], bool)
+
+    def med(x):
+        x = np.asarray(x, np.float64)[ok]
+        x = x[np.isfinite(x)]
+        return round(float(np.median(x)), 5) if len(x) else None
+
+    out = {f"{k}_median": med(res[k]) for k in G.GAIT_KEYS}
+    v, ref = np.asarray(res["forward_speed"]), np.asarray(res["ref_forward_speed"])
+    moving = np.isfinite(ref) & (ref >= 0.2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out["speed_ratio_median"] = med(np.where(moving, v / np.where(moving, ref, 1.0), np.nan))
     return out
 
 
@@ -78,7 +102,8 @@ def summary(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, m
             progress: bool = False, **env_overrides) -> dict:
     """The numbers ``pdlib eval`` prints (and a set's manifest records) for ``n`` rollouts: fall
     rate, tracking error, seconds survived, fall rate by start phase and fall causes, and with
-    ``motion_metrics`` DTW (mean, std, median) and FMD. Plain JSON types."""
+    ``motion_metrics`` DTW (mean, std, median), FMD and the gait (:func:`gait_summary`: forward
+    speed and step frequency against the reference's). Plain JSON types."""
     res = rollouts(pol, n=n, seconds=seconds, seed=seed, progress=progress, motion_metrics=motion_metrics,
                    **env_overrides)  # fmt: skip
     out = dict(motion=env_overrides.get("motion", pol.motion), rollouts=res["n"], seconds=seconds,
@@ -95,6 +120,8 @@ def summary(pol: P.Policy, n: int = 256, seconds: float = 10.0, seed: int = 0, m
                    dtw_median=round(float(np.nanmedian(res["dtw"])), 5),
                    dtw_median_no_fall=round(float(np.nanmedian(nf)), 5) if np.isfinite(nf).any() else None,
                    fmd=round(res["fmd"], 4), dtw_protocol="same time span as the rollout survived")  # fmt: skip
+    if "forward_speed" in res:
+        out.update(gait_summary(res))
     return out
 
 

@@ -99,14 +99,36 @@ def step_frequency(pos, quat, dt: float = 1.0 / CONTROL_HZ, min_seconds: float =
     return 2.0 * dominant_frequency(feet_signal(pos, quat), dt, f_min=f_min, f_max=f_max)
 
 
+def _each(f, *trajs) -> np.ndarray:
+    out = []
+    for t in zip(*trajs):
+        try:
+            out.append(f(*t))
+        except ValueError:  # non-finite positions: a diverged simulation
+            out.append(float("nan"))
+    return np.array(out, np.float64)
+
+
 def gait(rollouts: dict, dt: float = 1.0 / CONTROL_HZ) -> dict[str, np.ndarray]:
     """Per-rollout ``forward_speed`` and ``step_frequency`` (n,) of a recorded
-    :func:`~pdlib.evaluation.evaluate.rollouts` result (NaN for one too short to measure)."""
+    :func:`~pdlib.evaluation.evaluate.rollouts` result, and ``ref_forward_speed`` and
+    ``ref_step_frequency`` of its reference over the *same* time span from the same start (so a
+    policy that keeps the clip's cadence but covers less ground shows as slower than its
+    reference, which falls and tracking error do not see). NaN for a rollout too short to
+    measure or one whose simulation diverged."""
     if "sim_pos" not in rollouts:
         raise ValueError("these rollouts hold no trajectories: run evaluate.rollouts(..., record=True)")
-    speed = np.array([forward_speed(p, dt) for p in rollouts["sim_pos"]])
-    steps = np.array([step_frequency(p, q, dt) for p, q in zip(rollouts["sim_pos"], rollouts["sim_quat"])])
-    return dict(forward_speed=speed, step_frequency=steps)
+    sim_pos, sim_quat = rollouts["sim_pos"], rollouts["sim_quat"]
+    ref_pos = [r[: len(p)] for p, r in zip(sim_pos, rollouts["ref_pos"])]
+    ref_quat = [r[: len(p)] for p, r in zip(sim_pos, rollouts["ref_quat"])]
+    speed = lambda p: forward_speed(p, dt)  # noqa: E731
+    steps = lambda p, q: step_frequency(p, q, dt)  # noqa: E731
+    return dict(forward_speed=_each(speed, sim_pos), step_frequency=_each(steps, sim_pos, sim_quat),
+                ref_forward_speed=_each(speed, ref_pos), ref_step_frequency=_each(steps, ref_pos, ref_quat))  # fmt: skip
+
+
+GAIT_KEYS = ("forward_speed", "ref_forward_speed", "step_frequency", "ref_step_frequency")
+"""the per-rollout numbers of :func:`gait`"""
 
 
 def clip_gait(clip, morph="A", seconds: float = 10.0) -> dict[str, float]:

@@ -165,11 +165,9 @@ def measure_point(pol, cfg: PathConfig, dtw_motion: str | None = None) -> dict:
     ``dtw_motion``'s clip (default the policy's own) of ``cfg.rollouts`` seeded rollouts, with
     their medians over the rollouts that did not fall (None when all fell); plain JSON types."""
     from pdlib.evaluation import evaluate as E
-    from pdlib.evaluation import gait
 
     t0 = time.perf_counter()
-    res = E.rollouts(pol, n=cfg.rollouts, seconds=cfg.seconds, seed=cfg.seed, record=True)
-    g = gait.gait(res)
+    res = E.rollouts(pol, n=cfg.rollouts, seconds=cfg.seconds, seed=cfg.seed, record=True)  # with the gait
     morph = E.env_config_for(pol).morph
     dtw = end_dtw(res, morph, dtw_motion or pol.motion, res["start_phase"])
     ok = ~res["fell"]
@@ -183,9 +181,9 @@ def measure_point(pol, cfg: PathConfig, dtw_motion: str | None = None) -> dict:
         return [None if not np.isfinite(v) else round(float(v), 6) for v in np.asarray(x, float)]
 
     return dict(motion=pol.motion, dtw_motion=dtw_motion or pol.motion, fall_rate=float(res["fall_rate"]),
-                forward_speed=med(g["forward_speed"]), step_frequency=med(g["step_frequency"]), dtw=med(dtw),
-                per_rollout=dict(fell=[int(f) for f in res["fell"]], forward_speed=plain(g["forward_speed"]),
-                                 step_frequency=plain(g["step_frequency"]), dtw=plain(dtw)),
+                forward_speed=med(res["forward_speed"]), step_frequency=med(res["step_frequency"]), dtw=med(dtw),
+                per_rollout=dict(fell=[int(f) for f in res["fell"]], forward_speed=plain(res["forward_speed"]),
+                                 step_frequency=plain(res["step_frequency"]), dtw=plain(dtw)),
                 wall_s=round(time.perf_counter() - t0, 2))  # fmt: skip
 
 

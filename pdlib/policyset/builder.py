@@ -507,7 +507,9 @@ def run_job(job: Job, set_info: dict, runs_dir: str | Path, threads: int | None,
         stopped_by="samples" if meta["samples"] >= job.samples else "max_minutes",
         fall_rate=s["fall_rate"], fall_rate_defined=s["fall_rate_defined"], tracking_error=s["tracking_error"],
         dtw_median=s.get("dtw_median"), dtw_mean=s.get("dtw_mean"), dtw_median_no_fall=s.get("dtw_median_no_fall"),
-        fmd=s.get("fmd"),
+        fmd=s.get("fmd"), forward_speed=s.get("forward_speed_median"), ref_forward_speed=s.get("ref_forward_speed_median"),
+        speed_ratio=s.get("speed_ratio_median"), step_frequency=s.get("step_frequency_median"),
+        ref_step_frequency=s.get("ref_step_frequency_median"),
         eval=dict(eval_cfg), flagged=bool(s["fall_rate"] > set_info["flag_fall_rate"]),
         host=socket.gethostname(), finished_at=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         train_seconds_this_call=round(t_train, 1),
@@ -746,16 +748,19 @@ def report_markdown(spec: SetSpec, out: str | Path | None = None) -> str:
         lines.append(f"| {b['started']} | {b['runner']} | {b['threads_per_job']} | {b['jobs_finished']} | "
                      f"{b['wall_s'] / 60:.1f} min | {rate:.1f} |")  # fmt: skip
     done = [j for j in spec.jobs if j.name in man["jobs"]]
+    gait = any("forward_speed" in man["jobs"][j.name] for j in done)  # a column once some job has it
     lines += ["", f"{len(done)} of {len(spec.jobs)} jobs done; build time so far {man.get('build_wall_s', 0) / 3600:.2f} h "
               f"(the manifest's `build_wall_s`), training time {man.get('train_wall_s_total', 0) / 3600:.2f} h"
               + (f" ({man['train_cpu_s_total'] / 3600:.2f} CPU hours)" if man.get("train_cpu_s_total") else "") + ".", "",
-              "| job | split | falls | tracking error (m) | DTW median (m) | FMD | samples | training (min) |",
-              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+              "| job | split | falls | tracking error (m) | DTW median (m) | FMD | samples | training (min) |"
+              + (" speed, m/s (its reference's) |" if gait else ""),
+              "|---|---|---|---|---|---|---|---|" + ("---|" if gait else "")]  # fmt: skip
     fmt = lambda v, d: "–" if v is None else f"{v:.{d}f}"  # noqa: E731
     for j in done:
         e = man["jobs"][j.name]
         flag = " (flagged)" if e.get("flagged") else ""
+        speed = f" {fmt(e.get('forward_speed'), 2)} ({fmt(e.get('ref_forward_speed'), 2)}) |" if gait else ""
         lines.append(f"| {j.name} | {j.split} | {100 * e['fall_rate']:.1f} %{flag} | {fmt(e['tracking_error'], 3)} | "
                      f"{fmt(e.get('dtw_median'), 2)} | {fmt(e.get('fmd'), 2)} | {e['samples'] / 1e6:.1f}M | "
-                     f"{e['train_wall_s'] / 60:.1f} |")  # fmt: skip
+                     f"{e['train_wall_s'] / 60:.1f} |{speed}")  # fmt: skip
     return "\n".join(lines) + "\n"
