@@ -173,3 +173,13 @@ def test_policy_cli_check_and_upgrade(tmp_path, capsys):
     assert main(["policy", "check", str(path)]) == 2
     err = capsys.readouterr().err
     assert "checksum mismatch" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_missing_policy_name_suggests_shipped_ones_in_one_line():
+    with pytest.raises(FileNotFoundError) as e:
+        P.resolve("base/walk_slow")  # the slow walks are in the motion set
+    msg = str(e.value)
+    assert "\n" not in msg and "did you mean motions/walk_slow-A-s0" in msg and "base/, motions/" in msg
+    with pytest.raises(FileNotFoundError, match=r"shipped policies in base/") as e:
+        P.resolve("no_such_thing_at_all")
+    assert "did you mean" not in str(e.value)

@@ -29,6 +29,7 @@ with a :class:`UncheckedMetadataWarning`; ``pdlib policy upgrade FILE...`` rewri
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 import math
@@ -566,8 +567,15 @@ def resolve(path_or_name: str | Path) -> Path:
     cand = shipped_policies_dir() / f"{path_or_name}.policy"
     if cand.is_file():
         return cand
-    raise FileNotFoundError(f"no policy file {path_or_name!r} (nor {cand}); shipped ones: "
-                            f"{sorted(str(q.relative_to(shipped_policies_dir()))[:-7] for q in shipped_policies_dir().rglob('*.policy'))}")  # fmt: skip
+    root = shipped_policies_dir()
+    names = sorted(str(q.relative_to(root))[: -len(".policy")] for q in root.rglob("*.policy"))
+    stem = Path(str(path_or_name)).name
+    close = [n for n in names if n.split("/")[-1].startswith(stem)] + difflib.get_close_matches(str(path_or_name), names, n=5, cutoff=0.5)
+    close = list(dict.fromkeys(close))[:5]
+    folders = sorted({n.split("/")[0] for n in names})
+    hint = f"did you mean {', '.join(close)}? " if close else ""
+    raise FileNotFoundError(f"no policy file {path_or_name!r} (nor {cand}); {hint}{len(names)} shipped policies in "
+                            f"{', '.join(f + '/' for f in folders)} (ls {root})")  # fmt: skip
 
 
 ####################################################################################################
