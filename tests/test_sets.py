@@ -339,3 +339,26 @@ def test_time_left_is_the_median_job_times_the_jobs_left_over_the_workers():
     assert t["median_job_minutes"] == 15.0 and t["jobs_left"] == pytest.approx(0.75 + 0.5 + 1.0)
     assert t["minutes"] == pytest.approx(2.25 * 15.0 / 2)
     assert sets.time_left([dict(state="todo", budget=1)]) is None  # nothing finished: no estimate
+
+
+def test_cnp_pull_recovers_the_rate_of_an_ornstein_uhlenbeck_distance(tmp_path):
+    """tools/cnp_pull.py on a log whose distance grows as the decoupled pull predicts,
+    d(t)^2 = (1 - exp(-2kt)) / 2k per optimizer step: it measures k = 2 lambda lr back."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import cnp_pull
+
+    ppo = dict(num_envs=128, horizon=32, epochs=5, minibatch=1024, cnp_lambda=0.02, lr_actor=1e-4, cnp_decoupled=True)
+    k = 2 * 0.02 * 1e-4
+    rows = ["samples,cnp_dist"]
+    for i in range(1, 201):
+        t = i * 40_000 * 20 / 4096  # optimizer steps after i * 40k samples
+        rows.append(f"{i * 40_000},{0.07 * np.sqrt((1 - np.exp(-2 * k * t)) / (2 * k)):.6f}")
+    log = tmp_path / "log.csv"
+    log.write_text("\n".join(rows) + "\n")
+    r = cnp_pull.job_pull(log, ppo)
+    assert r["k"] == pytest.approx(k, rel=1e-3) and r["k_pred"] == pytest.approx(k)
+    assert r["two_kT"] == pytest.approx(2 * k * 8e6 * 20 / 4096) and r["ratio"] < 2
+    assert r["lambda_for_3"] == pytest.approx(3 / (4 * 1e-4 * 8e6 * 20 / 4096))
+    # no pull: a random walk, d^2 proportional to t, has no measurable rate
+    log.write_text("samples,cnp_dist\n" + "".join(f"{i * 40_000},{np.sqrt(i):.6f}\n" for i in range(1, 201)))
+    assert np.isnan(cnp_pull.job_pull(log, dict(ppo, cnp_decoupled=False))["k"])
