@@ -274,6 +274,9 @@ def test_the_next_sets_specs_parse_into_the_jobs_their_issues_ask_for():
     assert [j.seed for j in mot.jobs] == sorted(j.seed for j in mot.jobs)
     assert [j.motion for j in mot.jobs[:8]] == ["walk", "walk_slow", "walk_fast", "run", "punch", "kick", "crawl", "jump"]
     assert [j.seed for j in abl.jobs] == sorted(j.seed for j in abl.jobs)
+    pull = sets.load_spec("motions_pull")  # the fourth arm: a pull that reaches equilibrium within a job
+    assert {(j.cnp, j.cnp_lambda) for j in pull.jobs} == {("base/tpose", 0.2)} and pull.jobs[0].samples == mot.jobs[0].samples
+    assert sorted((j.motion, j.seed) for j in pull.jobs) == sorted((j.motion, j.seed) for j in abl.jobs if j.cnp == "none")
     ft = sets.load_spec("walk_fast_ft")  # Figs. 22-23: the fast walk with the walk as its CNP
     assert len(ft.jobs) == 4 and {(j.motion, j.body, j.cnp) for j in ft.jobs} == {("walk_fast", "A", "base/walk")}
     fs = sets.load_spec("walk_fast_from_set")  # the same, from the motion set's own walk (Figs. 16, 22)

@@ -34,4 +34,8 @@ echo "$(date -u +%FT%TZ) figures done; building motions_ablation (2 of 2 builder
 pdlib set build motions_ablation --workers 1 --threads 1 --no-progress > runs/motions_ablation_build2.log 2>&1 ||
   echo "motions_ablation (builder 2) failed: see runs/motions_ablation_build2.log"
 wait "$abl" || { echo "motions_ablation failed: see runs/motions_ablation_build.log"; exit 1; }
+# notebook 01's fourth arm: a CNP pull that acts within one job (docs/training-notes.md, session 18)
+echo "$(date -u +%FT%TZ) building motions_pull"
+pdlib set build motions_pull --workers 2 --no-progress > runs/motions_pull_build.log 2>&1 ||
+  { echo "motions_pull failed: see runs/motions_pull_build.log"; exit 1; }
 echo "$(date -u +%FT%TZ) queue done"
