@@ -94,11 +94,21 @@ def code_version(root: Path | None = None) -> str:
     return f"pdlib {__version__}" + (f" ({rev})" if rev else "")
 
 
+@functools.lru_cache(maxsize=1)
+def loaded_code_version() -> str:
+    """:func:`code_version` when this process first asked: the code it runs. The training
+    modules ask when they are imported (``pdlib.rl.ppo``), so a set build's worker that lives
+    across commits keeps saying the commit whose code it loaded."""
+    return code_version()
+
+
 def software_versions() -> dict:
-    """What made a file, as policy files record it (``made_with``): :func:`code_version` (asked
-    anew each time: a set build's worker lives across commits) and the versions of Python, NumPy,
-    PyTorch and MuJoCo (read once per process)."""
-    return {"code": code_version(), **_library_versions()}
+    """What made a file, as policy files record it (``made_with``): ``code``, the code this
+    process runs (:func:`loaded_code_version`), and ``checkout``, the checkout's version when the
+    file is written, where it has moved on since (a set build's worker lives across commits);
+    and the versions of Python, NumPy, PyTorch and MuJoCo (read once per process)."""
+    loaded, now = loaded_code_version(), code_version()
+    return {"code": loaded, **({"checkout": now} if now != loaded else {}), **_library_versions()}
 
 
 @functools.lru_cache(maxsize=1)

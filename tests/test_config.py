@@ -78,12 +78,20 @@ def test_code_version_is_dirty_only_for_code_changes(tmp_path):
     assert code_version(tmp_path) == clean[:-1] + "-dirty)"
 
 
-def test_software_versions_ask_for_the_code_version_each_time(monkeypatch):
-    """A set build's worker process lives across commits: the code version a policy file records
-    is the one at the time it is written, not at the worker's start."""
+def test_a_file_records_the_code_its_process_loaded_and_the_checkout_if_it_moved(monkeypatch):
+    """A set build's worker process lives across commits: a policy file records the code version
+    the process loaded (asked once, when the training code is imported) as ``code``, and the
+    checkout's version when it is written as ``checkout`` only where the two differ."""
     from pdlib import config
 
-    for rev in ("pdlib 0.1.0 (aaaaaaa)", "pdlib 0.1.0 (bbbbbbb)"):
-        monkeypatch.setattr(config, "code_version", lambda rev=rev: rev)
+    config.loaded_code_version.cache_clear()
+    try:
+        monkeypatch.setattr(config, "code_version", lambda: "pdlib 0.1.0 (aaaaaaa)")
         v = config.software_versions()
-        assert v["code"] == rev and {"python", "numpy", "torch", "mujoco"} <= set(v)
+        assert v["code"] == "pdlib 0.1.0 (aaaaaaa)" and "checkout" not in v and {"python", "numpy", "torch", "mujoco"} <= set(v)
+        monkeypatch.setattr(config, "code_version", lambda: "pdlib 0.1.0 (bbbbbbb)")  # the checkout moved on
+        v = config.software_versions()
+        assert v["code"] == "pdlib 0.1.0 (aaaaaaa)" and v["checkout"] == "pdlib 0.1.0 (bbbbbbb)"
+        assert config.loaded_code_version() == "pdlib 0.1.0 (aaaaaaa)"
+    finally:
+        config.loaded_code_version.cache_clear()

@@ -38,8 +38,11 @@ import torch
 from torch import nn
 
 from pdlib.rl import policy as P
-from pdlib.config import atomic_path, software_versions
+from pdlib.config import atomic_path, loaded_code_version, software_versions
 from pdlib.sim.env import DEFAULT_HEADING, LEGACY_HEADING, EnvConfig, ImitationEnv
+
+loaded_code_version()  # the code this process trains with: asked once, when it is loaded (config.software_versions)
+
 
 ####################################################################################################
 # Config

@@ -117,10 +117,10 @@ _NOT_RECIPE = ("command", "func", "out", "restart", "no_progress", "debug", "rec
 def train_recipe(args: argparse.Namespace) -> dict:
     """The options of a ``pdlib train`` call that decide what it trains: its recipe, stored in
     the policy's metadata (``recipe``) with the code version that ran it."""
-    from pdlib.config import code_version
+    from pdlib.config import loaded_code_version
 
     rec = {k: v for k, v in vars(args).items() if k not in _NOT_RECIPE}
-    rec["code_version"] = code_version()
+    rec["code_version"] = loaded_code_version()  # the code that runs, not the checkout now
     return rec
 
 
