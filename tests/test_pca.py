@@ -2,6 +2,8 @@
 scikit-learn and plain loops on a small synthetic cluster set; the permutation symmetry of hidden
 units (pdlib.rl.symmetry) on the compact actor and a shipped policy."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -308,3 +310,30 @@ def test_a_built_set_becomes_an_arm_and_an_unbuilt_one_says_so():
     if not F.set_started("motions"):
         with pytest.raises(FileNotFoundError, match="pdlib set build motions"):
             F.pca_data("quick", "motions")
+
+
+def test_the_motion_set_with_its_ablation_and_pull_arms(monkeypatch, figdir):
+    """pca_data("motions") puts each built arm beside the motion set: (a) and (b) from
+    motions_ablation, (d) from motions_pull; here both stand in as parts of the motion set."""
+    from pdlib.figures import pca_figures as F, reproduce
+    from pdlib.policyset import dataset
+
+    if not F.set_started("motions"):
+        pytest.skip("the motion set has no policy yet")
+    real_load = dataset.load
+
+    def load(name, **kw):  # the ablation and the pull arm, played by the motion set's own files
+        ps = real_load("motions", **kw)
+        if name == "motions":
+            return ps
+        meta = [dict(m, cnp="none" if i % 2 else m["cnp"], cnp_lambda=0.0 if name == "motions_ablation" else 0.2)
+                for i, m in enumerate(ps.meta)]  # fmt: skip
+        return dataclasses.replace(ps, meta=meta)
+
+    monkeypatch.setattr(dataset, "load", load)
+    monkeypatch.setattr(F, "set_built", lambda name: name in ("motions_ablation", "motions_pull"))
+    data = F.pca_data("quick", "motions")
+    assert list(data.arms) == ["c", "a", "b", "d"] and "its ablation and motions_pull" in data.source
+    assert all(m["cnp"] == "none" for m in data.arms["a"].ps.meta) and data.arms["d"].title.startswith("(d)")
+    (path,) = reproduce.make("fig03", "quick")
+    assert path.stat().st_size > 10_000

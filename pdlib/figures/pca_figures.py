@@ -32,7 +32,8 @@ class Arm:
     """One group of policies drawn in its own PCA."""
 
     key: str
-    """short name: ``"c"``, ``"a"``, ``"b"`` (the ablation's arms), ``"preview"``, ``"walk_morph"``"""
+    """short name: ``"c"``, ``"a"``, ``"b"`` (the ablation's arms), ``"d"`` (``motions_pull``),
+    ``"preview"``, ``"walk_morph"``"""
     title: str
     ps: object
     """the :class:`~pdlib.policyset.dataset.PolicySet`"""
@@ -134,10 +135,14 @@ def pca_data(profile: str | None = None, source: str = "auto") -> PCAData:
                 arms["a"] = _set_arm("a", "(a) random init, lambda 0", ab.subset(a), None)
             if b:
                 arms["b"] = _set_arm("b", "(b) T-pose start, lambda 0", ab.subset(b), "base/tpose")
+        if set_built("motions_pull"):  # not in the paper: a pull that acts within a job (docs/training-notes.md)
+            arms["d"] = _set_arm("d", "(d) T-pose start, lambda 0.2", dataset.load("motions_pull", split=None, cond="motion"),
+                                 "base/tpose")  # fmt: skip
         n = sum(len(x.ps) for x in arms.values())
         total = len(builder.load_spec("motions").jobs)
         src = "the motion set" + ("" if len(c) == total else f" ({len(c)} of {total} built)")
-        src += " and its ablation" if len(arms) > 1 else " (ablation not built yet)"
+        src += " and its ablation" if {"a", "b"} & set(arms) else " (ablation not built yet)"
+        src += " and motions_pull (lambda 0.2)" if "d" in arms else ""
         return PCAData(arms, False, f"{src}: {n} policies")
     base = P.shipped_policies_dir() / "base"
     wm = P.shipped_policies_dir() / "walk_morph"
