@@ -23,7 +23,9 @@ Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et 
   silhouette of the labels, and the cumulative explained variance (Fig. 5) whose first 12
   components become the motion-combination model's condition (notebook 05);
 * what the ablation separates: (a) random start, no pull; (b) T-pose start, no pull; (c) the
-  paper's T-pose start with the pull.
+  paper's T-pose start with the pull; and, not in the paper, (d) the same start with a pull ten
+  times stronger (`motions_pull`, lambda 0.2): at lambda 0.02 the pull has barely begun to act
+  within one training (docs/training-notes.md, session 18).
 
 **Time on a laptop CPU:** `quick` under a minute (the preview data, a 0.5 s video; 30 s measured
 on a busy 2-core machine); `full` about 1-2 minutes (all the data there is, 3 s videos; 72 s
@@ -35,8 +37,9 @@ components account for 80 % of the variation" (Fig. 5).
 
 **Which data this notebook shows.** The motion set (`pdlib/data/sets/motions.toml`: walk,
 walk_slow, walk_fast, run, punch, kick, crawl, jump x 5 seeds from the T-pose CNP) and its ablation
-(`motions_ablation.toml`) are specified but may not be built yet. When the motion set's manifest
-exists, the `full` profile draws it; until then, and always in `quick`, the same code draws a
+(`motions_ablation.toml`, and `motions_pull.toml` for arm (d)) are specified but may not be built
+yet. When every job of the motion set is built, the `full` profile draws it (set `SOURCE =
+"motions"` below to see it half-built); until then, and always in `quick`, the same code draws a
 **preview** made of shipped policies (the base policies trained from the T-pose CNP, and walks
 on bodies A-E from `walk_morph`), and every title says so. The preview is not Fig. 3: it has one
 policy per motion, so it cannot show motion clusters.
@@ -109,14 +112,15 @@ md(r"""
 **Reading it.** The permuted walk *is* the walk, yet it sits further from it than any two
 different trained policies here. Policies that share a CNP inherit its ordering of hidden
 units: independent trainings of the walk on one body from `base/walk` end about 3 apart, a
-fraction of their distance to anything else. That shared ordering, kept by the pull of `lambda`,
-is what makes a PCA of weights -- a linear, ordering-sensitive view -- meaningful at all.
+fraction of their distance to anything else. That shared ordering -- inherited from the common
+start, and held by the pull of `lambda` once a training runs long enough for the pull to act
+(section 7) -- is what makes a PCA of weights, a linear, ordering-sensitive view, meaningful at all.
 """)
 md(r"""
 ## 2. The data
 
 `pdlib.figures.pca_figures.pca_data` picks the arms: with the motion set built, arm (c) (the set
-itself) and, if built, arms (a) and (b) of `motions_ablation`; otherwise the preview. Each arm
+itself) and, if built, arms (a) and (b) of `motions_ablation` and (d) of `motions_pull`; otherwise the preview. Each arm
 gets its own PCA (`pdlib.policyset.pca.fit_pca`, the same PCA the motion-combination model's
 condition uses). The table gives every motion's 256-rollout evaluation from the manifest (or
 from the policy files in the preview); a motion whose median fall rate is above 20 % is marked
@@ -230,7 +234,10 @@ with `lambda = 0.02` it flattens (dance_a and the cartwheel, trained for hours, 
 and 8). The log measures the distance to the run's *anchor*: the CNP with its output bias moved
 to the clip's mean pose (the first step of a run from a CNP trained on another clip, such as the
 T-pose), so for those runs the final log value differs from the distance to the CNP file; for
-the walk_morph runs (CNP: the walk itself) the two agree.
+the walk_morph runs (CNP: the walk itself) the two agree. In the motion set's 8M-sample runs
+the distance grows almost as the square root of the samples, a random walk the pull has barely
+slowed (`python tools/cnp_pull.py motions`: `2 lambda lr T` = 0.31 at lambda 0.02, where a few
+units would hold the spread at the pull's equilibrium); arm (d), lambda 0.2, is the test.
 """)
 code(r"""
 (path,) = reproduce.make("cnp_distance", PROFILE)
