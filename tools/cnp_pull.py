@@ -10,7 +10,7 @@ how far the pull got: ``2 k T`` (the pull holds the spread at its equilibrium on
 few units; at 0 it is a plain random walk) and the lambda that would give ``2 k T = 3`` within
 the same job.
 
-    python tools/cnp_pull.py motions
+    python tools/cnp_pull.py motions              # also motions_ablation (its arm (b); arm (a) has no CNP), motions_pull
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ def job_pull(log: Path, ppo: dict) -> dict:
     T = s[-1] * steps_per_sample  # optimizer steps of the job
     r = (at(s[-1]) / at(s[-1] / 2)) ** 2
     k = -math.log(r - 1) / T if 0 < r - 1 < 1 else float("nan")
-    k_pred = 2 * ppo["cnp_lambda"] * ppo["lr_actor"] if ppo.get("cnp_decoupled") else float("nan")
+    k_pred = 2 * ppo["cnp_lambda"] * ppo["lr_actor"] if ppo.get("cnp_decoupled") else float("nan")  # lambda 0: 0
     return dict(dist=d[-1], ratio=r, k=k, k_pred=k_pred, steps=T, two_kT=2 * k_pred * T,
                 lambda_for_3=3 / (2 * 2 * ppo["lr_actor"] * T))  # fmt: skip
 
@@ -56,10 +56,12 @@ def main(argv: list[str] | None = None) -> int:
         e = man["jobs"].get(j.name)
         if e is None or not (out / f"{j.name}.log.csv").is_file():
             continue
+        if j.cnp == "none":  # trained without a CNP: no distance to one in its log (arm (a) of the ablation)
+            continue
         ppo = P.load(out / e["file"]).meta["ppo"]
         by.setdefault(j.motion, []).append(job_pull(out / f"{j.name}.log.csv", ppo))
     if not by:
-        raise SystemExit(f"set {spec.name}: no finished job with a log")
+        raise SystemExit(f"set {spec.name}: no finished job from a CNP with a log")
     print("| motion | jobs | distance to the CNP at the end | d(T)^2 / d(T/2)^2 (random walk: 2) | "
           "measured k per step (median) | 2 lambda lr | 2 k T | lambda for 2 k T = 3 |")
     print("|---|---|---|---|---|---|---|---|")
