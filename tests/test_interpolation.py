@@ -71,6 +71,16 @@ def test_measure_path_is_seeded_and_cached(ends, tmp_path, monkeypatch):
     assert [p["per_rollout"] for p in fresh["points"]] == [p["per_rollout"] for p in r1["points"]]  # same seeds
     summ = IP.path_summary(r1)
     assert summ["worst_s"] in (0.0, 1.0) and np.isnan(summ["speed_spearman"])  # two points: no rank correlation
+    # the curves, with the end clip's own speed and cadence dotted beside the policies'
+    from pdlib.evaluation import gait
+
+    monkeypatch.setenv("PDLIB_FIGURES", str(tmp_path / "figs"))
+    fig, png = IP.plot_paths([r1], "paths_test")
+    assert png.is_file() and png.stat().st_size > 10_000
+    clip = gait.clip_gait("walk")
+    for ax, k in ((fig.axes[1], "forward_speed"), (fig.axes[2], "step_frequency")):
+        dotted = [ln.get_ydata()[0] for ln in ax.lines if ln.get_linestyle() == ":"]
+        assert dotted == pytest.approx([clip[k]])
 
 
 def test_the_fine_tuned_set_is_the_first_one_built_in_full():

@@ -255,8 +255,8 @@ def path_summary(result: dict) -> dict:
 
 
 def plot_paths(results: list[dict], name: str = "fig13_14_interpolation"):
-    """Fall rate, forward speed, step frequency and DTW against s, one line per path;
-    saved as ``figures/<name>.png``. Returns ``(fig, png path)``."""
+    """Fall rate, forward speed, step frequency and DTW against s, one line per path, with the
+    end clips' own speed and cadence dotted; saved as ``figures/<name>.png``. Returns ``(fig, png path)``."""
     import matplotlib.pyplot as plt
 
     from pdlib.figures.plots import save_figure
@@ -268,6 +268,17 @@ def plot_paths(results: list[dict], name: str = "fig13_14_interpolation"):
         for ax, (k, title, scale) in zip(axes, panels):
             y = [np.nan if p[k] is None else scale * p[k] for p in r["points"]]
             ax.plot(r["s"], y, marker="o", ms=3, label=r["label"])
+    from pdlib.evaluation import gait
+
+    # the end clips' own speed and cadence (dotted): how far the policies keep up with their clips
+    ends = sorted({m for r in results for m in r.get("key", {}).get("motions", [])})
+    for m in ends:
+        g = gait.clip_gait(m)
+        for ax, k in ((axes[1], "forward_speed"), (axes[2], "step_frequency")):
+            if np.isfinite(g[k]):
+                ax.axhline(g[k], color="0.55", ls=":", lw=0.9, zorder=0)
+                ax.annotate(f"{m} clip", (1.0, g[k]), xycoords=("axes fraction", "data"), fontsize=6, color="0.45",
+                            ha="right", va="bottom")  # fmt: skip
     for ax, (_, title, _) in zip(axes, panels):
         ax.set_xlabel("s")
         ax.set_title(title, fontsize=10)
