@@ -26,9 +26,7 @@ from pdlib.evaluation import evaluate as E
 from pdlib.policyset import builder as B
 from pdlib.rl import policy as P
 
-FIELDS = {"forward_speed": "forward_speed_median", "ref_forward_speed": "ref_forward_speed_median",
-          "speed_ratio": "speed_ratio_median", "step_frequency": "step_frequency_median",
-          "ref_step_frequency": "ref_step_frequency_median"}  # fmt: skip
+FIELDS = B.GAIT_FIELDS
 """manifest entry key -> the key of ``evaluate.gait_summary`` it holds (as ``builder.run_job``)"""
 
 
@@ -52,7 +50,7 @@ def add_gait(spec: B.SetSpec, out: Path, runs: Path, progress: bool = True) -> l
         g = E.gait_summary(res)
         with B._manifest_lock(out):
             man = B.read_manifest(out, spec)
-            man["jobs"][name].update({k: g[v] for k, v in FIELDS.items()})
+            man["jobs"][name].update(B.gait_fields(g))
             B._write_manifest(man, out)
     return todo
 

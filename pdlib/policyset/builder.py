@@ -507,14 +507,23 @@ def run_job(job: Job, set_info: dict, runs_dir: str | Path, threads: int | None,
         stopped_by="samples" if meta["samples"] >= job.samples else "max_minutes",
         fall_rate=s["fall_rate"], fall_rate_defined=s["fall_rate_defined"], tracking_error=s["tracking_error"],
         dtw_median=s.get("dtw_median"), dtw_mean=s.get("dtw_mean"), dtw_median_no_fall=s.get("dtw_median_no_fall"),
-        fmd=s.get("fmd"), forward_speed=s.get("forward_speed_median"), ref_forward_speed=s.get("ref_forward_speed_median"),
-        speed_ratio=s.get("speed_ratio_median"), step_frequency=s.get("step_frequency_median"),
-        ref_step_frequency=s.get("ref_step_frequency_median"),
+        fmd=s.get("fmd"), **gait_fields(s),
         eval=dict(eval_cfg), flagged=bool(s["fall_rate"] > set_info["flag_fall_rate"]),
         host=socket.gethostname(), finished_at=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         train_seconds_this_call=round(t_train, 1),
     )  # fmt: skip
     return {"job": job.name, "entry": _finite(entry), "policy": blob, "log": log}
+
+
+GAIT_FIELDS = {"forward_speed": "forward_speed_median", "ref_forward_speed": "ref_forward_speed_median",
+               "speed_ratio": "speed_ratio_median", "step_frequency": "step_frequency_median",
+               "ref_step_frequency": "ref_step_frequency_median"}  # fmt: skip
+"""manifest entry key -> the key of ``evaluate.gait_summary`` (``evaluate.summary``) it holds"""
+
+
+def gait_fields(summary: dict) -> dict:
+    """The manifest entry's gait numbers from an evaluation summary (None where it has none)."""
+    return {k: summary.get(v) for k, v in GAIT_FIELDS.items()}
 
 
 def _listed_jobs(manifest: Path) -> set[str]:
