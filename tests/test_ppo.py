@@ -204,6 +204,21 @@ def test_a_resumed_run_gives_the_policy_of_the_uninterrupted_run(tmp_path, rewar
     assert whole.meta["resumes"] == [] and parts.meta["resumes"] == [dict(iteration=2, exact=True), dict(iteration=3, exact=True)]
 
 
+def test_a_kill_after_the_checkpoint_leaves_no_file_behind_it(tmp_path):
+    """Killed after the checkpoint of iteration 3 and before its log row and policy file, a run
+    resumed with a budget the checkpoint already meets writes both from the checkpoint (before,
+    it ended at once and kept iteration 2's log and policy: CI, session 18)."""
+    out = tmp_path / "run"
+    _train_in_steps(out, [2])
+    log2, pol2 = (out / "log.csv").read_bytes(), (out / "walk.policy").read_bytes()
+    third, log3 = _train_in_steps(out, [3])
+    (out / "log.csv").write_bytes(log2)  # the files as the kill left them
+    (out / "walk.policy").write_bytes(pol2)
+    pol, log = _train_in_steps(out, [3])
+    assert _same_rows(log, log3) and len(log) == 3
+    assert np.array_equal(pol.theta, third.theta) and pol.meta["samples"] == 3 * 8 * 16
+
+
 def test_a_checkpoint_without_the_environment_state_still_resumes(tmp_path):
     """Checkpoints written before 2026-12-17 kept two seeds, not the environment: they resume by
     restarting every character, and the policy file says so."""

@@ -399,6 +399,11 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
 
         bar = tqdm(total=cfg.samples, initial=st.samples, unit="sample", unit_scale=True, desc=name, smoothing=0.1)
     log_writer = _LogWriter(log_path)
+    if st.resumes:  # a kill between the checkpoint and the writes after it (below) left log.csv and the
+        # policy file one iteration behind the checkpoint: write both from it now, before a budget the
+        # checkpoint already meets ends the run without another iteration (and so without writing them)
+        log_writer.write(st.log)
+        _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
     tm = dict.fromkeys(PHASES, 0.0)
     t_loop, samples0 = time.perf_counter(), st.samples
     t_start = time.perf_counter() - st.wall_s
