@@ -197,6 +197,12 @@ def test_targets_pass_on_tight_clusters():
     assert rep["variance in the first 12 components"].value >= 0.8
     assert rep["motions learnt"].value == 8
     assert rep["silhouette, arm (b) (reported)"].passed is None
+    with pytest.raises(KeyError):
+        rep["silhouette, arm (d) (reported)"]
+    d = cluster_set((3,) * 4, spread=0.05, seed=4, names=["walk", "walk_fast", "punch", "kick"])
+    rep = PC.check_targets(*_arms(), d)
+    assert rep["silhouette, arm (d) (reported)"].value > rep["silhouette, arm (b) (reported)"].value
+    assert rep["components reaching 80%, arm (d)"].passed is None and rep.passed
 
 
 def test_targets_fail_on_mixed_clusters_and_falls():

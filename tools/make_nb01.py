@@ -179,15 +179,14 @@ md(r"""
 ## 5. The targets
 
 `pdlib.policyset.pca.check_targets` computes the issue's targets from the sets: silhouette of the
-motion set's labels in 2-D >= 0.5 and >= 0.3 above arm (a) on the same motions (arm (b)
+motion set's labels in 2-D >= 0.5 and >= 0.3 above arm (a) on the same motions (arms (b) and (d)
 reported); 12 components >= 80 % of the variance (and how many reach 80 % on each arm); at least
 6 motions learnt (median falls <= 20 %). On the preview these numbers are computed by the same
 code but are **not** the targets' data.
 """)
 code(r"""
 c = data.arms.get("c", data.arms["preview"] if data.preview else None)
-report = PC.check_targets(c.ps, getattr(data.arms.get("a"), "ps", None), getattr(data.arms.get("b"), "ps", None),
-                          min_learnt=6)
+report = PC.check_targets(c.ps, *(getattr(data.arms.get(k), "ps", None) for k in "abd"), min_learnt=6)
 print(("PREVIEW, not the motion set: " if data.preview else "") + ("all measured targets pass" if report.passed else "not all targets pass"))
 print(report.table())
 """)

@@ -345,6 +345,6 @@ def measured_line() -> str:
     else the preview's numbers."""
     if set_built("motions"):
         d = pca_data("full", "motions")
-        rep = PC.check_targets(d.arms["c"].ps, getattr(d.arms.get("a"), "ps", None), getattr(d.arms.get("b"), "ps", None))
+        rep = PC.check_targets(d.arms["c"].ps, *(getattr(d.arms.get(k), "ps", None) for k in "abd"))
         return "; ".join(t.line().replace("  ", " ") for t in rep.targets)
     return "; ".join(summary_lines(pca_data("full", "preview")))

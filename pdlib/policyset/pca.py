@@ -354,14 +354,15 @@ def _silhouette_2d(ps) -> float | None:
     return silhouette_score(fit_pca(ps, 2).project(ps), mot)
 
 
-def check_targets(motion_set, arm_a=None, arm_b=None, *, min_silhouette: float = 0.5, min_gain: float = 0.3,
+def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, *, min_silhouette: float = 0.5, min_gain: float = 0.3,
                   n_components: int = 12, min_variance: float = 0.8, min_learnt: int = 6,
                   max_fall_rate: float = 0.2, max_tracking_error: float = 0.10) -> TargetReport:  # fmt: skip
     """The targets of issue 18 from the sets themselves (each PCA fitted on its own arm):
 
     * the silhouette of the motion labels in the 2-D PCA of ``motion_set`` (arm (c)) >= 0.5;
     * on the motions of ``arm_a`` (random init, lambda 0), arm (c) restricted to them beats
-      arm (a)'s silhouette by >= 0.3; arm (b) (T-pose start, lambda 0) reported beside;
+      arm (a)'s silhouette by >= 0.3; arm (b) (T-pose start, lambda 0) reported beside, and arm
+      (d) (the T-pose start with a pull that acts within a job, not in the paper) where given;
     * the first 12 components of the motion set hold >= 80 % of its variance, and the number of
       components reaching 80 % on each arm (reported; it also depends on each arm's size N);
     * at least 6 motions learnt (:func:`motion_quality`).
@@ -381,9 +382,10 @@ def check_targets(motion_set, arm_a=None, arm_b=None, *, min_silhouette: float =
                         f"{sil_a if sil_a is None else round(sil_a, 3)} on {len(arm_a)}: {', '.join(sorted(keep))}"))
     else:
         t.append(Target("silhouette gain over arm (a), same motions", None, f">= {min_gain}", None, "arm (a) not given"))
-    if arm_b is not None:
-        sil_b = _silhouette_2d(arm_b)
-        t.append(Target("silhouette, arm (b) (reported)", sil_b, "reported", None, f"{len(arm_b)} policies"))
+    for key, arm in (("b", arm_b), ("d", arm_d)):
+        if arm is not None:
+            t.append(Target(f"silhouette, arm ({key}) (reported)", _silhouette_2d(arm), "reported", None,
+                            f"{len(arm)} policies"))
     pca = fit_pca(motion_set)
     cum = pca.cumulative()
     # N policies span at most N - 1 directions: with N - 1 <= 12 the first 12 hold 100 % trivially
@@ -391,7 +393,7 @@ def check_targets(motion_set, arm_a=None, arm_b=None, *, min_silhouette: float =
     t.append(Target(f"variance in the first {n_components} components", var, f">= {min_variance:.0%}",
                     None if var is None else var >= min_variance,
                     f"N = {len(motion_set)}" + (" (too few policies to measure)" if var is None else "")))
-    for name, arm in (("motion set", motion_set), ("arm (a)", arm_a), ("arm (b)", arm_b)):
+    for name, arm in (("motion set", motion_set), ("arm (a)", arm_a), ("arm (b)", arm_b), ("arm (d)", arm_d)):
         if arm is not None and len(arm) >= 2:
             c = fit_pca(arm).components_for(min_variance)
             t.append(Target(f"components reaching {min_variance:.0%}, {name}", c, "reported", None,
