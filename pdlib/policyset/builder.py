@@ -364,17 +364,24 @@ MANIFEST_LOCK = ".manifest.lock"
 
 
 @contextlib.contextmanager
-def _manifest_lock(out: Path):
-    """An exclusive lock on the set's manifest (waits for another builder's write to end)."""
+def _flock(path: Path, wait: bool):
+    """An exclusive lock on ``path`` (created with its folder), held in the ``with`` block and
+    released when the process dies; ``wait=False`` raises ``BlockingIOError`` at once where
+    another process holds it."""
     import fcntl
 
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / MANIFEST_LOCK, "w") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
         try:
             yield
         finally:
             fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _manifest_lock(out: Path):
+    """An exclusive lock on the set's manifest (waits for another builder's write to end)."""
+    return _flock(out / MANIFEST_LOCK, wait=True)
 
 
 def _merge_entry(spec: SetSpec, out: Path, res: dict, session: dict) -> dict | None:
@@ -417,36 +424,23 @@ class JobRunning(SetError):
 @contextlib.contextmanager
 def _job_lock(run_dir: Path):
     """An exclusive lock on a run folder, held while the job runs (released when its process dies)."""
-    import fcntl
-
-    run_dir.mkdir(parents=True, exist_ok=True)
-    f = open(run_dir / ".lock", "w")
-    try:
-        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        f.close()
-        raise JobRunning(f"{run_dir} is locked by another live process (is the set already being built?)") from None
-    try:
+    with contextlib.ExitStack() as stack:
+        try:
+            stack.enter_context(_flock(run_dir / ".lock", wait=False))
+        except BlockingIOError:
+            raise JobRunning(f"{run_dir} is locked by another live process (is the set already being built?)") from None
         yield
-    finally:
-        fcntl.flock(f, fcntl.LOCK_UN)
-        f.close()
 
 
 def is_running(run_dir: Path) -> bool:
     """True while a live process holds the job's lock."""
-    import fcntl
-
-    lock = run_dir / ".lock"
-    if not lock.exists():
+    if not (run_dir / ".lock").exists():
         return False
-    with open(lock, "w") as f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            return True
-        fcntl.flock(f, fcntl.LOCK_UN)
-    return False
+    try:
+        with _flock(run_dir / ".lock", wait=False):
+            return False
+    except BlockingIOError:
+        return True
 
 
 def thin_log(text: str, max_rows: int = MAX_LOG_ROWS) -> str:
