@@ -275,7 +275,7 @@ def fig05_explained_variance(profile: str, data: PCAData | None = None) -> list[
     ax.text(12.3, 5, "12 PCs (paper)", fontsize=7, color="grey")
     ax.set_xlabel("principal components"), ax.set_ylabel("cumulative explained variance (%)")
     ax.set_ylim(0, 101)
-    ax.legend(fontsize=6, loc="lower right")
+    ax.legend(fontsize=6, loc="center right")
     what = "cf. paper Fig. 5" if not data.preview else "NOT paper Fig. 5's data"
     ax.set_title(f"Cumulative explained variance ({what})\n{data.source}", fontsize=9,
                  color="firebrick" if data.preview else "k")  # fmt: skip
@@ -346,5 +346,5 @@ def measured_line() -> str:
     if set_built("motions"):
         d = pca_data("full", "motions")
         rep = PC.check_targets(d.arms["c"].ps, *(getattr(d.arms.get(k), "ps", None) for k in "abd"))
-        return "; ".join(t.line().replace("  ", " ") for t in rep.targets)
+        return "; ".join(" ".join(t.line().split()) for t in rep.targets)
     return "; ".join(summary_lines(pca_data("full", "preview")))

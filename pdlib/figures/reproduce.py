@@ -350,12 +350,14 @@ FIGURES: dict[str, Figure] = {
                                  measured=_measured_hard),
     "fig03": Figure(lambda p: _pca_figures().fig03_pca_clusters(p), "Fig. 3", "policies of one motion, trained "
                     "from the T-pose CNP with lambda 0.02, cluster in the first two principal components of theta",
-                    "8 DeepMimic motions x 5 seeds instead of 12 LaFan1 motions; arms (a) random init and (b) no pull "
-                    "beside; until the motion set is built, a preview of shipped policies (its title says so)",
+                    "8 DeepMimic motions x 5 seeds instead of 12 LaFan1 motions; arms (a) random init, (b) no pull and "
+                    "(d) a 10x pull beside once built; the quick profile (and the full one until the motion set is "
+                    "built) draws a preview of shipped policies (its title says so)",
                     measured=lambda: _pca_figures().measured_line()),
     "fig05": Figure(lambda p: _pca_figures().fig05_explained_variance(p), "Fig. 5", "the first 12 principal "
                     "components hold 80 % of the variance of the motion set's theta",
-                    "one curve per arm; until the motion set is built, a preview of shipped policies"),
+                    "one curve per arm; in the quick profile (and until the motion set is built) a preview of shipped "
+                    "policies"),
     "cnp_distance": Figure(lambda p: _pca_figures().cnp_distance_figure(p), "", "the distance to the CNP during "
                            "training, from the runs' logs (arm (b), lambda 0, shows what the pull changes)"),
     "fig04": Figure(fig04_compact_vs_big, "Fig. 4", "a compact policy (95 % fewer numbers) imitates as well as AMP's",
