@@ -20,7 +20,7 @@ for s in walk_morph walk_fast_ft walk_terrain walk_fast_from_set motions; do
   fi
   pdlib set build "$s" --workers 2 --no-progress > "runs/${s}_build.log" 2>&1 || { echo "$s failed: see runs/${s}_build.log"; exit 1; }
 done
-# The motion set built: its figures (3, 5 and the motion model's 13-16, about 1.5 h on one core) while
+# The motion set built: its figures (3, 5, the motion model's 13-16 and 22-23 redrawn, about 4 h on one core) while
 # one builder of the ablation takes the other core; then a second builder of the ablation on the
 # freed core (two builders of one set share its jobs and its manifest).
 # The motion set's builder started before the gait was recorded: add it (its own seeded rollouts again).
@@ -28,8 +28,8 @@ python tools/set_gait.py motions --no-progress || { echo "tools/set_gait.py moti
 echo "$(date -u +%FT%TZ) building motions_ablation (1 of 2 builders) and the motion set's figures"
 pdlib set build motions_ablation --workers 1 --threads 1 --no-progress > runs/motions_ablation_build.log 2>&1 &
 abl=$!
-OMP_NUM_THREADS=1 pdlib reproduce --only fig03 fig05 fig13_16 > runs/reproduce_motions.log 2>&1 ||
-  echo "reproduce fig03 fig05 fig13_16 failed: see runs/reproduce_motions.log"
+TQDM_MININTERVAL=60 OMP_NUM_THREADS=1 pdlib reproduce --only fig03 fig05 fig13_16 fig22_23 > runs/reproduce_motions.log 2>&1 ||
+  echo "reproduce fig03 fig05 fig13_16 fig22_23 failed: see runs/reproduce_motions.log"
 echo "$(date -u +%FT%TZ) figures done; building motions_ablation (2 of 2 builders)"
 pdlib set build motions_ablation --workers 1 --threads 1 --no-progress > runs/motions_ablation_build2.log 2>&1 ||
   echo "motions_ablation (builder 2) failed: see runs/motions_ablation_build2.log"
