@@ -36,10 +36,9 @@ on the busy build machine); each point is cached in `runs/interpolation`, so a r
 > neighbouring motions breaks in the middle (Fig. 13); the diffusion model conditioned on the
 > motion set's principal components generates usable policies between the clusters, along a
 > curved path in PCA space (Figs. 14-16); and when the fast walk is fine-tuned from the walk, the
-> two are so close that direct interpolation works (Figs. 22-23). **This notebook measures the
-> last one and the contrast of the first** with the policies built so far. The motion-combination
-> model itself waits for the `motions` set (40 policies, about 6 hours of the 2-core machine):
-> §5 prints how far its build is.
+> two are so close that direct interpolation works (Figs. 22-23). **This notebook measures all
+> three**: §1-§4 the direct paths (Figs. 13, 22-23), §5 the motion-combination model trained on
+> the 40 policies of the `motions` set (Figs. 13-16), and where each works and where it fails.
 """)
 code(r"""
 import os
@@ -167,8 +166,8 @@ by its own spread; and the noise schedule ends at beta = 0.1, where the paper's 
 22 % of the signal in the noisiest input, enough to name a training policy without reading the
 condition. With the paper's settings the samples between two walks were blends of seeds, and
 fell. Both need the `motions` set (walk, walk_slow, walk_fast, run, punch, kick, crawl, jump x 5 seeds, from the
-T-pose CNP). The full profile waits for the whole set; the quick one runs as soon as two walks and
-two fast walks are built (a smoke run of the same code). Its state now:
+T-pose CNP). The full profile uses the whole set; the quick one the first two walks and two
+fast walks (a smoke run of the same code). Its state:
 """)
 code(r"""
 from collections import Counter
@@ -243,8 +242,15 @@ md(r"""
 * Read §2's printout: the fine-tuned pair and the pair trained apart, at every s.
 * A fast walk fine-tuned from the walk stays within a few units of it (§1), a policy trained
   apart from it is several times farther.
-* The motion-combination model (condition interpolation, Figs. 13-16): §5, once the motion set
-  is built; until then it says how far the build is.
+* The motion-combination model (§5's check, computed from its report): between the walk and the
+  fast walk, condition interpolation keeps the character up where direct interpolation of two
+  policies trained apart falls in the middle, and its speed rises with s; read which DDIM seeds
+  meet the target alone. Between the walk and the slow walk it is a switch from one cluster to
+  the other rather than a gradual change, and between the walk and the punch (not neighbours)
+  both methods fall in the middle, direct interpolation far more often.
+* Its samples at a motion's centre are mostly copies of that motion's training seeds (the
+  memorisation line of §5's printout): the model names clusters well, and between them it makes
+  policies of its own.
 
 ## Exercises
 
