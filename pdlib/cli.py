@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Callable
@@ -62,8 +63,11 @@ def _add_info(sub) -> None:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from pdlib.config import NO_PROGRESS_ENV
     from pdlib.figures import reproduce
 
+    if args.no_progress:
+        os.environ[NO_PROGRESS_ENV] = "1"  # every bar of every figure, and of the subprocesses
     reproduce.run(profile=args.profile, only=args.only)
     return 0
 
@@ -72,6 +76,7 @@ def _add_reproduce(sub) -> None:
     p = sub.add_parser("reproduce", help="regenerate the figures in figures/")
     p.add_argument("--profile", choices=PROFILES, default=None, help="budget (default $PDLIB_PROFILE or full)")
     p.add_argument("--only", nargs="*", default=None, help="figure names to make (default: all)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (for logs)")
     p.set_defaults(func=_cmd_reproduce)
 
 

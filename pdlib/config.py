@@ -64,6 +64,19 @@ def profile_scope(profile: str):
             os.environ["PDLIB_PROFILE"] = old
 
 
+NO_PROGRESS_ENV = "PDLIB_NO_PROGRESS"
+"""set to 1 (``pdlib reproduce --no-progress`` does, for itself and its subprocesses): no progress
+bar anywhere in pdlib, whatever a caller asks (logs of long runs on a cluster or in the background)"""
+
+
+def progress_bar(*args, disable: bool = False, **kwargs):
+    """``tqdm.auto.tqdm(*args, **kwargs)``, disabled when ``disable`` or ``$PDLIB_NO_PROGRESS``
+    is set: every progress bar of pdlib is made here."""
+    from tqdm.auto import tqdm
+
+    return tqdm(*args, disable=disable or os.environ.get(NO_PROGRESS_ENV, "") not in ("", "0"), **kwargs)
+
+
 # What a "-dirty" code version means: local changes to the code that makes policies. A set build
 # writes new policies and its manifest into the checkout it runs from, and the docs change beside
 # it; those are outputs, not code, and do not make the build's code dirty.

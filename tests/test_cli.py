@@ -22,6 +22,18 @@ def test_reproduce_quick_writes_figures(figdir):
     assert (figdir / "fig09_morphologies.png").stat().st_size > 10_000
 
 
+def test_reproduce_no_progress_silences_every_bar_it_makes(figdir, monkeypatch, capsys):
+    from pdlib.config import NO_PROGRESS_ENV
+    from pdlib.rl import policy as P
+    from pdlib.sim import rollout
+
+    monkeypatch.setenv(NO_PROGRESS_ENV, "0")  # restored after the test: --no-progress sets it for the process
+    assert cli.main(["reproduce", "--profile", "quick", "--only", "fig09", "--no-progress"]) == 0
+    capsys.readouterr()
+    rollout.run(P.load(P.resolve("base/tpose")), n=2, seconds=0.2, progress=True)  # a bar asked for: none drawn
+    assert "rollout" not in capsys.readouterr().err
+
+
 def test_reproduce_unknown_figure(capsys):
     assert cli.main(["reproduce", "--only", "fig99"]) == 2
     assert "unknown figure" in capsys.readouterr().err

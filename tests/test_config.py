@@ -95,3 +95,13 @@ def test_a_file_records_the_code_its_process_loaded_and_the_checkout_if_it_moved
         assert config.loaded_code_version() == "pdlib 0.1.0 (aaaaaaa)"
     finally:
         config.loaded_code_version.cache_clear()
+
+def test_progress_bars_follow_the_caller_unless_pdlib_no_progress_is_set(monkeypatch):
+    from pdlib.config import NO_PROGRESS_ENV, progress_bar
+
+    monkeypatch.delenv(NO_PROGRESS_ENV, raising=False)
+    assert not progress_bar(total=3).disable and progress_bar(total=3, disable=True).disable
+    monkeypatch.setenv(NO_PROGRESS_ENV, "0")
+    assert not progress_bar(total=3).disable
+    monkeypatch.setenv(NO_PROGRESS_ENV, "1")
+    assert progress_bar(total=3).disable  # whatever the caller asks

@@ -320,7 +320,7 @@ def train(
     log: Callable[[str], None] | None = print,
 ) -> PolicyDiffusion:
     """Fit a :class:`PolicyDiffusion` on ``ps`` (split by ``cfg.val_fraction``); checkpoint into ``out_dir``."""
-    from tqdm.auto import tqdm
+    from pdlib.config import progress_bar as tqdm
 
     ckpt = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
     if out_dir is not None:

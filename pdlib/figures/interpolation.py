@@ -197,7 +197,7 @@ def measure_path(make_policy, motion_a: str, motion_b: str, cfg: PathConfig | No
     read back when it is unchanged; each point is also kept as it is measured (in
     ``path_<label>_<hash>.points/``), so an interrupted path resumes. Returns ``{"label", "key", "s", "points": [...],
     "thetas" (not stored: the policies' weights, for the PCA paths), "wall_s"}``."""
-    from tqdm.auto import tqdm
+    from pdlib.config import progress_bar as tqdm
 
     from pdlib.config import atomic_path
     from pdlib.diffusion.interpolate import interpolation_grid

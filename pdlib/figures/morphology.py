@@ -331,7 +331,7 @@ def compare_methods(model, cfg: CompareConfig | None = None, set_name=SET, cache
     :func:`cache_key` and read back when nothing changed. Returns ``{"key", "key_sha256",
     "bodies": {body: {method: measure(...) + {"policy": ...}}}, "skipped": [{"body", "method",
     "reason"}], "wall_s"}`` in plain JSON types."""
-    from tqdm.auto import tqdm
+    from pdlib.config import progress_bar as tqdm
 
     from pdlib.evaluation import fmd as F
 
@@ -707,7 +707,7 @@ def failure_cases(model, bodies: dict | None = None, cfg: CompareConfig | None =
     :data:`FAILURE_METHODS`, measured as Fig. 11 measures a test body (:func:`measure`), cached per
     (body, method) under ``cache``. Returns ``{"settings", "bodies": {label: {"body",
     "hull": hull_distance, method: measure(...)}}}`` in plain JSON types."""
-    from tqdm.auto import tqdm
+    from pdlib.config import progress_bar as tqdm
 
     from pdlib.evaluation import fmd as F
 

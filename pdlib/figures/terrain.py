@@ -171,7 +171,7 @@ def compare(models: dict, cfg: TerrainConfig | None = None, cache=None, progress
     rerun or a newly built RL policy measures only what is new. Returns plain JSON types:
     ``{"settings", "results": {terrain: {body: {method: {"fall", "seconds", "fall_rate",
     "tracking_error", "wall_s"}}}}, "skipped", "wall_s"}``."""
-    from tqdm.auto import tqdm
+    from pdlib.config import progress_bar as tqdm
 
     from pdlib.evaluation import evaluate as E
     from pdlib.policyset.builder import load_spec

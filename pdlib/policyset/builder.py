@@ -665,7 +665,7 @@ def build(spec: SetSpec, workers: int = 1, ray: bool = False, ray_address: str |
     t0 = time.time()
     bar = None
     if progress:
-        from tqdm.auto import tqdm
+        from pdlib.config import progress_bar as tqdm
 
         bar = tqdm(total=len(spec.jobs), initial=len(man["jobs"]), unit="job", desc=f"set {spec.name}")
     failed = []

@@ -395,7 +395,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
 
     bar = None
     if progress:
-        from tqdm.auto import tqdm
+        from pdlib.config import progress_bar as tqdm
 
         bar = tqdm(total=cfg.samples, initial=st.samples, unit="sample", unit_scale=True, desc=name, smoothing=0.1)
     log_writer = _LogWriter(log_path)

@@ -162,7 +162,7 @@ def render_qpos(model, qpos: np.ndarray, height: int = DEFAULT_SIZE[0], width: i
     frames = []
     it = qpos
     if progress:
-        from tqdm.auto import tqdm
+        from pdlib.config import progress_bar as tqdm
 
         it = tqdm(qpos, desc="render", unit="frame")
     for q in it:

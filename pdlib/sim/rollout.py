@@ -65,7 +65,7 @@ def run(pol, n: int = 1, seconds: float = 10.0, seed: int = 0, init_noise: float
         out.update(states=[], actions=[])
     bar = None
     if progress:
-        from tqdm.auto import tqdm
+        from pdlib.config import progress_bar as tqdm
 
         bar = tqdm(total=n, unit="rollout", desc="rollouts")
     contact_bodies: list = []
