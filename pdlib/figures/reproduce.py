@@ -385,8 +385,9 @@ FIGURES: dict[str, Figure] = {
                        waits_for=waits_for_set("motions", {"walk": 2, "walk_fast": 2})),
     "fig22_23": Figure(lambda p: _interpolation().make_fig22_23(p), "Figs. 22-23", "when the fast walk is fine-tuned "
                        "with the walk as its CNP, direct interpolation between the two works at every s",
-                       "fall rate, speed, cadence and DTW against s instead of pictures; a walk trained apart from "
-                       "scratch beside, where interpolation breaks", measured=lambda: _interpolation().measured_fig22_23()),
+                       "fall rate, speed, cadence and DTW against s instead of pictures; beside them a fast walk "
+                       "trained apart from the walk (the motion set's, from the same T-pose CNP), where "
+                       "interpolation breaks", measured=lambda: _interpolation().measured_fig22_23()),
 }  # fmt: skip
 """Every figure any notebook or ``pdlib reproduce`` makes: notebooks call these entries too."""
 
