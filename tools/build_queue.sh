@@ -20,18 +20,27 @@ for s in walk_morph walk_fast_ft walk_terrain walk_fast_from_set motions; do
   fi
   pdlib set build "$s" --workers 2 --no-progress > "runs/${s}_build.log" 2>&1 || { echo "$s failed: see runs/${s}_build.log"; exit 1; }
 done
-# The motion set built: its figures (3, 5, the motion model's 13-16 and 22-23 redrawn, about 4 h on one core) while
-# one builder of the ablation takes the other core; then a second builder of the ablation on the
-# freed core (two builders of one set share its jobs and its manifest).
+# The motion set built: its figures (3, 5, 13-16, 22-23; from their caches after the first run)
+# while one builder of the ablation takes the other core; then a second builder on the freed core
+# (two builders of one set share its jobs and its manifest). Arm (a), from scratch, first: issue
+# 18's gain target needs it alone (arm (b) is reported beside it); then the rest of the set.
 # The motion set's builder started before the gait was recorded: add it (its own seeded rollouts again).
 python tools/set_gait.py motions --no-progress || { echo "tools/set_gait.py motions failed"; exit 1; }
-echo "$(date -u +%FT%TZ) building motions_ablation (1 of 2 builders) and the motion set's figures"
-pdlib set build motions_ablation --workers 1 --threads 1 --no-progress > runs/motions_ablation_build.log 2>&1 &
+ARM_A=""
+for i in 0 1 2; do for m in walk walk_fast punch kick; do ARM_A="$ARM_A scratch-$m-A-s$i"; done; done
+ablation() {  # ablation LOG [--only JOB...]: one builder on one core
+  local log=$1; shift
+  pdlib set build motions_ablation --workers 1 --threads 1 --no-progress "$@" >> "$log" 2>&1
+}
+echo "$(date -u +%FT%TZ) building motions_ablation arm (a) (1 of 2 builders) and the motion set's figures"
+# shellcheck disable=SC2086
+{ ablation runs/motions_ablation_build.log --only $ARM_A && ablation runs/motions_ablation_build.log; } &
 abl=$!
 TQDM_MININTERVAL=60 OMP_NUM_THREADS=1 pdlib reproduce --only fig03 fig05 fig13_16 fig22_23 > runs/reproduce_motions.log 2>&1 ||
   echo "reproduce fig03 fig05 fig13_16 fig22_23 failed: see runs/reproduce_motions.log"
 echo "$(date -u +%FT%TZ) figures done; building motions_ablation (2 of 2 builders)"
-pdlib set build motions_ablation --workers 1 --threads 1 --no-progress > runs/motions_ablation_build2.log 2>&1 ||
+# shellcheck disable=SC2086
+{ ablation runs/motions_ablation_build2.log --only $ARM_A && ablation runs/motions_ablation_build2.log; } ||
   echo "motions_ablation (builder 2) failed: see runs/motions_ablation_build2.log"
 wait "$abl" || { echo "motions_ablation failed: see runs/motions_ablation_build.log"; exit 1; }
 # notebook 01's fourth arm: a CNP pull that acts within one job (docs/training-notes.md, session 18)
