@@ -37,9 +37,9 @@ components account for 80 % of the variation" (Fig. 5).
 
 **Which data this notebook shows.** The motion set (`pdlib/data/sets/motions.toml`: walk,
 walk_slow, walk_fast, run, punch, kick, crawl, jump x 5 seeds from the T-pose CNP) and its ablation
-(`motions_ablation.toml`, and `motions_pull.toml` for arm (d)) are specified but may not be built
-yet. When every job of the motion set is built, the `full` profile draws it (set `SOURCE =
-"motions"` below to see it half-built); until then, and always in `quick`, the same code draws a
+(`motions_ablation.toml`, and `motions_pull.toml` for arm (d)). The motion set is built and
+shipped (40 policies); the ablation's arms are drawn as far as they are built. The `full` profile
+draws the motion set; a checkout where it is not complete (and always `quick`) draws instead a
 **preview** made of shipped policies (the base policies trained from the T-pose CNP, and walks
 on bodies A-E from `walk_morph`), and every title says so. The preview is not Fig. 3: it has one
 policy per motion, so it cannot show motion clusters.
@@ -260,9 +260,12 @@ md(r"""
   weights becomes a meaningful map (Fig. 3), whose first components are the continuous motion
   condition of Sec. 3.3 (Fig. 5).
 * `pdlib.policyset.pca` holds the one PCA, the silhouette and cluster statistics and the
-  targets; `pdlib reproduce --only fig03 fig05` redraws the figures. Until the motion set is built
-  the figures are a labelled preview, and the preview shows something the paper does not: walks
-  on five bodies from one CNP do not separate by body in 2-D; the seed matters as much.
+  targets; `pdlib reproduce --only fig03 fig05` redraws the figures.
+* On the motion set the 2-D picture separates the motions (the silhouette target), yet the first
+  12 components hold less of the variance than the paper's 80 %: within a motion the five seeds
+  differ in many directions, which PCA counts and the 2-D picture hides (Section 5 prints both numbers).
+* The preview (the quick profile) shows something the paper does not: walks on five bodies
+  from one CNP do not separate by body in 2-D; the seed matters as much.
 
 ## Exercises
 
@@ -272,7 +275,7 @@ md(r"""
    ordering?
 2. Project the walk_morph policies onto the components of the preview and find the direction in
    which body D (long legs) differs from A. Is it among the first ten components?
-3. Once the motion set is built, refit the PCA without walk_slow and walk_fast. Does the
+3. Refit the motion set's PCA without walk_slow and walk_fast. Does the
    silhouette of the remaining motions go up, and do fewer components reach 80 %?
 """)
 
