@@ -153,6 +153,27 @@ def test_cluster_stats_against_a_loop():
     assert PC.cluster_stats(x, ["a"] * len(x)).silhouette is None
 
 
+def test_variance_split_closed_form_and_its_bound_holds():
+    # two labels at -a e1 and +a e1, each with points at +-b e2: the between share is a^2 / (a^2 + b^2)
+    a, b = 3.0, 1.0
+    x = np.array([[-a, -b, 0], [-a, b, 0], [a, -b, 0], [a, b, 0]])
+    vs = PC.variance_split(x, ["l", "l", "r", "r"], k=1)
+    assert np.isclose(vs.between, a**2 / (a**2 + b**2)) and np.isclose(vs.within_top, b**2 / (a**2 + b**2))
+    assert np.isclose(vs.bound, 1.0)  # here the bound is attained with k = 2, not 1
+    # on random labelled sets the first k components never hold more than the bound
+    rng = np.random.default_rng(0)
+    for trial in range(20):
+        m, n, d, k = rng.integers(2, 6), rng.integers(12, 30), 40, rng.integers(1, 8)
+        lab = [f"m{i % m}" for i in range(n)]
+        x = rng.normal(size=(m, d))[[i % m for i in range(n)]] * rng.uniform(0.1, 3) + rng.normal(size=(n, d))
+        held = PC.fit_pca(x).cumulative()[k - 1]
+        vs = PC.variance_split(x, lab, k)
+        assert held <= vs.bound + 1e-9 and 0 < vs.between < 1, (trial, held, vs)
+        assert held >= vs.between - 1e-9 or k < m - 1  # k >= M - 1: the means' own span already holds B
+    with pytest.raises(ValueError, match="no variance"):
+        PC.variance_split(np.ones((4, 3)), ["a", "a", "b", "b"])
+
+
 def test_distance_to_cnp_and_pairwise():
     ps = cluster_set()
     cnp = ps.theta[0]
@@ -203,6 +224,8 @@ def test_targets_pass_on_tight_clusters():
     rep = PC.check_targets(*_arms(), d)
     assert rep["silhouette, arm (d) (reported)"].value > rep["silhouette, arm (b) (reported)"].value
     assert rep["components reaching 80%, arm (d)"].passed is None and rep.passed
+    split = rep["between-motion variance share, motion set"]
+    assert split.passed is None and split.value > 0.9 and "at most" in split.detail  # tight clusters
 
 
 def test_targets_fail_on_mixed_clusters_and_falls():

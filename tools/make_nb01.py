@@ -183,6 +183,12 @@ motion set's labels in 2-D >= 0.5 and >= 0.3 above arm (a) on the same motions (
 reported); 12 components >= 80 % of the variance (and how many reach 80 % on each arm); at least
 6 motions learnt (median falls <= 20 %). On the preview these numbers are computed by the same
 code but are **not** the targets' data.
+
+It also splits each arm's variance (`pca.variance_split`): the share held by the motions' means,
+and what that allows. The total scatter is the scatter of the means plus the scatter within
+motions, so the first 12 components can hold at most the means' share plus the 12 largest
+within-motion directions (Ky Fan's inequality). When that bound is below 80 %, no PCA of that
+set reaches the paper's number: its seeds are spread too widely around their motion.
 """)
 code(r"""
 c = data.arms.get("c", data.arms["preview"] if data.preview else None)

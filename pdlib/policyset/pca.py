@@ -12,6 +12,8 @@ which uses :func:`fit_pca` below: one PCA for notebooks 01 and 05 and the model)
   variance ratio, its cumulative curve and :meth:`ThetaPCA.components_for` a threshold.
 * :func:`silhouette_score` and :func:`cluster_stats`: how well the labels separate in the
   k-D projection (per-cluster mean and spread, distances between the cluster means).
+* :func:`variance_split`: the share of the variance between the motions' means, and the upper
+  bound it puts on what the first k components can hold (why Fig. 5's 80 % is or is not reachable).
 * :func:`distance_to_cnp`: ``||theta_i - theta_cnp||`` per policy.
 * :func:`motion_labels`: the motion of every policy of a loaded set (for colouring).
 
@@ -214,6 +216,45 @@ def cluster_stats(points, labels) -> ClusterStats:
     return ClusterStats(names, counts, means, spread, dmeans, sil)
 
 
+@dataclass
+class VarianceSplit:
+    """How a labelled set's variance splits between its label means and the spread within labels."""
+
+    between: float
+    """share of the total variance in the label means: ``sum_j n_j ||mu_j - mu||^2 / sum_i ||x_i - mu||^2``
+    (ANOVA's R^2 of the labels; 1 when each label is one point repeated)"""
+    within_top: float
+    """share of the total variance in the ``k`` largest directions of the within-label residuals
+    ``x_i - mu_label(i)``"""
+    k: int
+
+    @property
+    def bound(self) -> float:
+        """An upper bound on the share the first ``k`` principal components can hold: the total
+        scatter is the between scatter plus the within scatter (their cross term is 0), and the sum
+        of the ``k`` largest eigenvalues of a sum is at most the sums of each's ``k`` largest
+        (Ky Fan), the between part's at most its trace."""
+        return min(1.0, self.between + self.within_top)
+
+
+def variance_split(x, labels, k: int = 12) -> VarianceSplit:
+    """:class:`VarianceSplit` of ``x`` (a PolicySet or ``(N, D)``) by ``labels``: why the first
+    ``k`` components hold what they do (Fig. 5). With the motions' means holding a share ``B``,
+    no ``k`` components hold more than ``B`` plus the ``k`` largest within-motion directions."""
+    theta, _ = _theta_and_layout(x)
+    x, idx, names = _points_and_labels(theta, labels)
+    centred = x - x.mean(0)
+    total = float((centred**2).sum())
+    if total <= 0:
+        raise ValueError("the points are all equal: no variance to split")
+    resid = x.copy()
+    for j in range(len(names)):
+        resid[idx == j] -= x[idx == j].mean(0)
+    within = float((resid**2).sum())
+    sv2 = np.linalg.svd(resid, compute_uv=False) ** 2
+    return VarianceSplit(between=1.0 - within / total, within_top=float(sv2[:k].sum()) / total, k=k)
+
+
 ####################################################################################################
 # Distances in weight space
 ####################################################################################################
@@ -398,6 +439,13 @@ def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, *, min_silhoue
             c = fit_pca(arm).components_for(min_variance)
             t.append(Target(f"components reaching {min_variance:.0%}, {name}", c, "reported", None,
                             f"of at most {min(len(arm), arm.dim) - 1} (N = {len(arm)})"))
+    for name, arm in (("motion set", motion_set), ("arm (a)", arm_a), ("arm (b)", arm_b), ("arm (d)", arm_d)):
+        mot = motion_labels(arm) if arm is not None and len(arm) >= 2 else []
+        if len(set(mot)) >= 2:
+            vs = variance_split(arm, mot, n_components)
+            t.append(Target(f"between-motion variance share, {name}", vs.between, "reported", None,
+                            f"the first {n_components} components hold at most {vs.bound:.1%} (that + the "
+                            f"{n_components} largest within-motion directions, {vs.within_top:.1%})"))
     mq = motion_quality(motion_set, max_fall_rate, max_tracking_error)
     learnt = [m for m, v in mq.items() if v["ok"]]
     t.append(Target("motions learnt", len(learnt), f">= {min_learnt}", len(learnt) >= min_learnt,
