@@ -196,7 +196,9 @@ if READY:
     display(Image(filename=str(paths_m[0])))
     display(Image(filename=str(paths_m[1])))
     rep_m = json.loads(paths_m[2].read_text())
-    print(rep_m["check"])
+    for sd in rep_m["check"].get("seeds", []):  # the check above pools them; each seed alone:
+        print(f"DDIM seed {sd['seed']}: worst falls {100 * sd['worst_fall_rate']:.1f} % at s = {sd['worst_s']:g}, "
+              f"Spearman {sd['spearman']:.2f}: {'meets' if sd['ok'] else 'does not meet'} the target alone")
     print("does the model reproduce its set?", MM.own_summary(rep_m))
     render.show_video(render.read_video(paths_m[4]), fps=30, title="generated, s = 0 ... 1")
 else:
