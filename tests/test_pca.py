@@ -360,9 +360,26 @@ def test_the_motion_set_with_its_ablation_and_pull_arms(monkeypatch, figdir):
         return dataclasses.replace(ps, meta=meta)
 
     monkeypatch.setattr(dataset, "load", load)
-    monkeypatch.setattr(F, "set_built", lambda name: name in ("motions_ablation", "motions_pull"))
+    monkeypatch.setattr(F, "set_built", lambda name: name == "motions_pull")
+    monkeypatch.setattr(F, "ablation_arms_built", lambda: {"a"})  # arm (a) complete, (b) not: (a) alone
     data = F.pca_data("quick", "motions")
-    assert list(data.arms) == ["c", "a", "b", "d"] and "its ablation and motions_pull" in data.source
+    assert list(data.arms) == ["c", "a", "d"] and "its ablation's arm (a) and" in data.source
+    monkeypatch.setattr(F, "ablation_arms_built", lambda: {"a", "b"})
+    data = F.pca_data("quick", "motions")
+    assert list(data.arms) == ["c", "a", "b", "d"] and "its ablation's arms (a, b) and motions_pull" in data.source
     assert all(m["cnp"] == "none" for m in data.arms["a"].ps.meta) and data.arms["d"].title.startswith("(d)")
     (path,) = reproduce.make("fig03", "quick")
     assert path.stat().st_size > 10_000
+
+
+def test_an_ablation_arm_is_built_when_every_job_of_it_is(monkeypatch):
+    from pdlib.figures import pca_figures as F
+    from pdlib.policyset import builder
+
+    spec = builder.load_spec("motions_ablation")
+    scratch = [j.name for j in spec.jobs if j.cnp == "none"]
+    tpose0 = [j.name for j in spec.jobs if j.cnp != "none" and j.cnp_lambda == 0]
+    assert len(scratch) == len(tpose0) == 12 and len(spec.jobs) == 24
+    for jobs, want in ((scratch[:-1], set()), (scratch, {"a"}), (scratch + tpose0[:5], {"a"}), (scratch + tpose0, {"a", "b"})):
+        monkeypatch.setattr(builder, "read_manifest", lambda folder, spec, jobs=jobs: {"jobs": dict.fromkeys(jobs, {})})
+        assert F.ablation_arms_built() == want, (len(jobs), want)

@@ -38,7 +38,7 @@ components account for 80 % of the variation" (Fig. 5).
 **Which data this notebook shows.** The motion set (`pdlib/data/sets/motions.toml`: walk,
 walk_slow, walk_fast, run, punch, kick, crawl, jump x 5 seeds from the T-pose CNP) and its ablation
 (`motions_ablation.toml`, and `motions_pull.toml` for arm (d)). The motion set is built and
-shipped (40 policies); the ablation's arms are drawn as far as they are built. The `full` profile
+shipped (40 policies); each arm of the ablation is drawn once all its jobs are built (arm (a) first). The `full` profile
 draws the motion set; a checkout where it is not complete (and always `quick`) draws instead a
 **preview** made of shipped policies (the base policies trained from the T-pose CNP, and walks
 on bodies A-E from `walk_morph`), and every title says so. The preview is not Fig. 3: it has one

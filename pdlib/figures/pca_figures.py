@@ -89,6 +89,27 @@ def set_built(name: str) -> bool:
     return done == total
 
 
+_ABLATION_ARM = {"a": lambda cnp, lam: cnp == "none", "b": lambda cnp, lam: cnp != "none" and lam == 0}
+"""which jobs of ``motions_ablation`` make each arm: (a) random init (no CNP), (b) the CNP as the
+start with lambda 0"""
+
+
+def ablation_arms_built() -> set[str]:
+    """The arms of ``motions_ablation`` whose every job is built: an arm is the figure's data once
+    it is complete, whatever the other arm's state (the build queue builds arm (a) first)."""
+    from pdlib.policyset import builder
+
+    spec = builder.load_spec("motions_ablation")
+    folder = spec.default_out()
+    man = builder.read_manifest(folder, spec) if (folder / "manifest.json").is_file() else {"jobs": {}}
+    out = set()
+    for key, member in _ABLATION_ARM.items():
+        jobs = [j for j in spec.jobs if member(j.cnp, j.cnp_lambda)]
+        if jobs and all(j.name in man["jobs"] for j in jobs):
+            out.add(key)
+    return out
+
+
 def _quality_of(meta: dict) -> dict:
     ev = meta.get("metrics", {}).get("eval_256x10s_seed0") or next(iter(meta.get("metrics", {}).values()), {})
     return dict(fall_rate=ev.get("fall_rate", float("nan")), fall_rate_defined=ev.get("fall_rate_defined", True),
@@ -113,8 +134,8 @@ def _set_arm(key: str, title: str, ps, cnp) -> Arm:
 
 
 def pca_data(profile: str | None = None, source: str = "auto") -> PCAData:
-    """The arms to draw: ``source`` ``"motions"`` (the motion set as far as it is built, and its
-    ablation once complete; an error if no policy is built), ``"preview"`` (shipped policies), or
+    """The arms to draw: ``source`` ``"motions"`` (the motion set as far as it is built, and each arm
+    of its ablation once that arm is complete; an error if no policy is built), ``"preview"`` (shipped policies), or
     ``"auto"`` (the motion set when every job is built and the profile is full, else the
     preview)."""
     from pdlib.config import get_profile
@@ -127,21 +148,22 @@ def pca_data(profile: str | None = None, source: str = "auto") -> PCAData:
     if source == "motions" or (source == "auto" and profile == "full" and set_built("motions")):
         c = dataset.load("motions", split=None, cond="motion")
         arms = {"c": _set_arm("c", "(c) T-pose CNP, lambda 0.02 (the motion set)", c, "base/tpose")}
-        if set_built("motions_ablation"):
+        built = ablation_arms_built()
+        if built:
             ab = dataset.load("motions_ablation", split=None, cond="motion")
-            a = [i for i, e in enumerate(ab.meta) if e["cnp"] == "none"]
-            b = [i for i, e in enumerate(ab.meta) if e["cnp"] != "none" and e["cnp_lambda"] == 0]
-            if a:
-                arms["a"] = _set_arm("a", "(a) random init, lambda 0", ab.subset(a), None)
-            if b:
-                arms["b"] = _set_arm("b", "(b) T-pose start, lambda 0", ab.subset(b), "base/tpose")
+            for key, title, cnp in (("a", "(a) random init, lambda 0", None), ("b", "(b) T-pose start, lambda 0", "base/tpose")):
+                rows = [i for i, e in enumerate(ab.meta) if _ABLATION_ARM[key](e["cnp"], e["cnp_lambda"])]
+                if key in built and rows:
+                    arms[key] = _set_arm(key, title, ab.subset(rows), cnp)
         if set_built("motions_pull"):  # not in the paper: a pull that acts within a job (docs/training-notes.md)
             arms["d"] = _set_arm("d", "(d) T-pose start, lambda 0.2", dataset.load("motions_pull", split=None, cond="motion"),
                                  "base/tpose")  # fmt: skip
         n = sum(len(x.ps) for x in arms.values())
         total = len(builder.load_spec("motions").jobs)
         src = "the motion set" + ("" if len(c) == total else f" ({len(c)} of {total} built)")
-        src += " and its ablation" if {"a", "b"} & set(arms) else " (ablation not built yet)"
+        abl = [k for k in "ab" if k in arms]
+        src += (f" and its ablation's arm{'s' * (len(abl) > 1)} ({', '.join(abl)})" if abl
+                else " (no ablation arm complete yet)")  # fmt: skip
         src += " and motions_pull (lambda 0.2)" if "d" in arms else ""
         return PCAData(arms, False, f"{src}: {n} policies")
     base = P.shipped_policies_dir() / "base"
