@@ -169,6 +169,10 @@ def test_variance_split_closed_form_and_its_bound_holds():
         held = PC.fit_pca(x).cumulative()[k - 1]
         vs = PC.variance_split(x, lab, k)
         assert held <= vs.bound + 1e-9 and 0 < vs.between < 1, (trial, held, vs)
+        curve = vs.bound_curve()
+        assert np.all(np.diff(curve) >= -1e-12) and np.isclose(curve[-1], 1) and curve[k - 1] == vs.bound
+        cum = PC.fit_pca(x).cumulative()
+        assert np.all(cum <= curve[: len(cum)] + 1e-9)  # at every k
         assert held >= vs.between - 1e-9 or k < m - 1  # k >= M - 1: the means' own span already holds B
     with pytest.raises(ValueError, match="no variance"):
         PC.variance_split(np.ones((4, 3)), ["a", "a", "b", "b"])

@@ -290,8 +290,13 @@ def fig05_explained_variance(profile: str, data: PCAData | None = None) -> list[
     for arm in data.arms.values():
         s = arm_summary(arm)
         cum = s["pca"].cumulative()
-        ax.plot(np.arange(1, len(cum) + 1), 100 * cum, "o-", ms=3,
-                label=f"{arm.title} (N = {s['n']}; 80 % at {s['c80']} PCs)")  # fmt: skip
+        (line,) = ax.plot(np.arange(1, len(cum) + 1), 100 * cum, "o-", ms=3,
+                          label=f"{arm.title} (N = {s['n']}; 80 % at {s['c80']} PCs)")  # fmt: skip
+        if not data.preview and len(set(arm.labels)) >= 2:  # what any k components could hold (Ky Fan)
+            vs = PC.variance_split(arm.ps, arm.labels)
+            bound = vs.bound_curve()[: len(cum)]
+            ax.plot(np.arange(1, len(bound) + 1), 100 * bound, "--", lw=1, color=line.get_color(),
+                    label=f"  at most (Ky Fan): motion means {100 * vs.between:.0f} % + within-motion directions")  # fmt: skip
     ax.axhline(80, color="grey", ls="--", lw=1)
     ax.axvline(12, color="grey", ls=":", lw=1)
     ax.text(12.3, 5, "12 PCs (paper)", fontsize=7, color="grey")

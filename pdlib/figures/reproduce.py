@@ -356,8 +356,9 @@ FIGURES: dict[str, Figure] = {
                     measured=lambda: _pca_figures().measured_line()),
     "fig05": Figure(lambda p: _pca_figures().fig05_explained_variance(p), "Fig. 5", "the first 12 principal "
                     "components hold 80 % of the variance of the motion set's theta",
-                    "one curve per arm; in the quick profile (and until the motion set is built) a preview of shipped "
-                    "policies"),
+                    "one curve per arm, each with the most any k components of it could hold (dashed: Ky Fan's "
+                    "bound from its motions' means and within-motion spread); in the quick profile (and until the "
+                    "motion set is built) a preview of shipped policies"),
     "cnp_distance": Figure(lambda p: _pca_figures().cnp_distance_figure(p), "", "the distance to the CNP during "
                            "training, from the runs' logs (arm (b), lambda 0, shows what the pull changes)"),
     "fig04": Figure(fig04_compact_vs_big, "Fig. 4", "a compact policy (95 % fewer numbers) imitates as well as AMP's",

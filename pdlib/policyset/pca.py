@@ -218,23 +218,41 @@ def cluster_stats(points, labels) -> ClusterStats:
 
 @dataclass
 class VarianceSplit:
-    """How a labelled set's variance splits between its label means and the spread within labels."""
+    """How a labelled set's variance splits between its label means and the spread within labels
+    (each as shares of the total variance, along its own principal directions, largest first)."""
 
-    between: float
-    """share of the total variance in the label means: ``sum_j n_j ||mu_j - mu||^2 / sum_i ||x_i - mu||^2``
-    (ANOVA's R^2 of the labels; 1 when each label is one point repeated)"""
-    within_top: float
-    """share of the total variance in the ``k`` largest directions of the within-label residuals
-    ``x_i - mu_label(i)``"""
+    between_shares: np.ndarray
+    """along the directions of the label means ``sqrt(n_j) (mu_j - mu)``: at most M - 1 of them"""
+    within_shares: np.ndarray
+    """along the directions of the within-label residuals ``x_i - mu_label(i)``"""
     k: int
 
     @property
+    def between(self) -> float:
+        """share of the total variance in the label means, ``sum_j n_j ||mu_j - mu||^2 / sum_i
+        ||x_i - mu||^2`` (ANOVA's R^2 of the labels; 1 when each label is one point repeated)"""
+        return float(self.between_shares.sum())
+
+    @property
+    def within_top(self) -> float:
+        """share of the total variance in the ``k`` largest within-label directions"""
+        return float(self.within_shares[: self.k].sum())
+
+    @property
     def bound(self) -> float:
-        """An upper bound on the share the first ``k`` principal components can hold: the total
-        scatter is the between scatter plus the within scatter (their cross term is 0), and the sum
-        of the ``k`` largest eigenvalues of a sum is at most the sums of each's ``k`` largest
-        (Ky Fan), the between part's at most its trace."""
-        return min(1.0, self.between + self.within_top)
+        """An upper bound on the share the first ``k`` principal components can hold
+        (:meth:`bound_curve` at ``k``)."""
+        curve = self.bound_curve()
+        return float(curve[min(self.k, len(curve)) - 1])  # k beyond the set's rank: all of it
+
+    def bound_curve(self) -> np.ndarray:
+        """The bound for k = 1, 2, ...: what the cumulative curve of Fig. 5 can reach. The total
+        scatter is the between scatter plus the within scatter (their cross term is 0), and the
+        sum of the ``k`` largest eigenvalues of a sum is at most the sums of each one's ``k``
+        largest (Ky Fan)."""
+        n = max(len(self.between_shares), len(self.within_shares))
+        pad = lambda v: np.concatenate([v, np.zeros(n - len(v))])  # noqa: E731
+        return np.minimum(1.0, np.cumsum(pad(self.between_shares)) + np.cumsum(pad(self.within_shares)))
 
 
 def variance_split(x, labels, k: int = 12) -> VarianceSplit:
@@ -243,16 +261,16 @@ def variance_split(x, labels, k: int = 12) -> VarianceSplit:
     no ``k`` components hold more than ``B`` plus the ``k`` largest within-motion directions."""
     theta, _ = _theta_and_layout(x)
     x, idx, names = _points_and_labels(theta, labels)
-    centred = x - x.mean(0)
-    total = float((centred**2).sum())
+    mu = x.mean(0)
+    total = float(((x - mu) ** 2).sum())
     if total <= 0:
         raise ValueError("the points are all equal: no variance to split")
-    resid = x.copy()
-    for j in range(len(names)):
-        resid[idx == j] -= x[idx == j].mean(0)
-    within = float((resid**2).sum())
-    sv2 = np.linalg.svd(resid, compute_uv=False) ** 2
-    return VarianceSplit(between=1.0 - within / total, within_top=float(sv2[:k].sum()) / total, k=k)
+    means = np.stack([x[idx == j].mean(0) for j in range(len(names))])
+    counts = np.bincount(idx, minlength=len(names))
+    resid = x - means[idx]
+    b = np.linalg.svd(np.sqrt(counts)[:, None] * (means - mu), compute_uv=False) ** 2
+    w = np.linalg.svd(resid, compute_uv=False) ** 2
+    return VarianceSplit(between_shares=b / total, within_shares=w / total, k=k)
 
 
 ####################################################################################################
