@@ -406,6 +406,18 @@ def _subset_motions(ps, keep: set[str]):
     return ps.subset([i for i, m in enumerate(mot) if m in keep])
 
 
+def _subset_like(ps, ref):
+    """The policies of ``ps`` of the motions of ``ref`` and, where both record them, its seeds: the
+    motion set on the ablation's terms (4 motions x seeds 0-2), so that a share compares like with like."""
+    keep = set(motion_labels(ref))
+    seeds = {m.get("seed") for m in ref.meta} if ref.meta is not None else {None}
+    mot = motion_labels(ps)
+    rows = [i for i, m in enumerate(mot) if m in keep]
+    if None not in seeds and ps.meta is not None and all("seed" in ps.meta[i] for i in rows):
+        rows = [i for i in rows if ps.meta[i]["seed"] in seeds]
+    return ps.subset(rows)
+
+
 def _silhouette_2d(ps) -> float | None:
     mot = motion_labels(ps)
     if len(ps) < 3 or not 2 <= len(set(mot)) <= len(ps) - 1:
@@ -457,9 +469,12 @@ def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, *, min_silhoue
             c = fit_pca(arm).components_for(min_variance)
             t.append(Target(f"components reaching {min_variance:.0%}, {name}", c, "reported", None,
                             f"of at most {min(len(arm), arm.dim) - 1} (N = {len(arm)})"))
-    for name, arm in (("motion set", motion_set), ("arm (a)", arm_a), ("arm (b)", arm_b), ("arm (d)", arm_d)):
+    ref = next((arm for arm in (arm_a, arm_b, arm_d) if arm is not None), None)
+    same = _subset_like(motion_set, ref) if ref is not None else None  # the arms' motions and seeds
+    for name, arm in (("motion set", motion_set), ("(c), the arms' motions and seeds", same), ("arm (a)", arm_a),
+                      ("arm (b)", arm_b), ("arm (d)", arm_d)):  # fmt: skip
         mot = motion_labels(arm) if arm is not None and len(arm) >= 2 else []
-        if len(set(mot)) >= 2:
+        if len(set(mot)) >= 2 and len(mot) > len(set(mot)):  # two motions, one of them with seeds to spread
             vs = variance_split(arm, mot, n_components)
             t.append(Target(f"between-motion variance share, {name}", vs.between, "reported", None,
                             f"the first {n_components} components hold at most {vs.bound:.1%} (that + the "
