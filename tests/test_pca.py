@@ -242,6 +242,19 @@ def test_targets_pass_on_tight_clusters():
     assert {m["seed"] for m in PC._subset_like(c, a).meta} == {0, 1, 2}
 
 
+def test_an_arm_that_groups_by_its_seeds_shows_it():
+    # arm (a): 4 motions x 3 seeds whose policies sit by seed (a random start shared by a seed's motions)
+    motions = ["walk", "walk_fast", "punch", "kick"]
+    by_seed = cluster_set((4, 4, 4), spread=0.05, seed=5, names=["s0", "s1", "s2"])
+    meta = [dict(m, condition={"motion": motions[i % 4]}, seed=i // 4) for i, m in enumerate(by_seed.meta)]
+    a = dataclasses.replace(by_seed, meta=meta)
+    rep = PC.check_targets(_arms()[0], a)
+    assert rep["silhouette by seed, arm (a) (reported)"].value > 0.8
+    assert rep["silhouette gain over arm (a), same motions"].detail.split("vs (a) ")[1].startswith("-")  # by motion: mixed
+    no_seeds = dataclasses.replace(a, meta=[{k: v for k, v in m.items() if k != "seed"} for m in meta])
+    assert PC.check_targets(_arms()[0], no_seeds)["silhouette by seed, arm (a) (reported)"].value is None
+
+
 def test_targets_fail_on_mixed_clusters_and_falls():
     rep = PC.check_targets(*_arms(spread_c=3.0, spread_a=3.0))
     assert not rep.passed

@@ -189,6 +189,10 @@ and what that allows. The total scatter is the scatter of the means plus the sca
 motions, so the first 12 components can hold at most the means' share plus the 12 largest
 within-motion directions (Ky Fan's inequality). When that bound is below 80 %, no PCA of that
 set reaches the paper's number: its seeds are spread too widely around their motion.
+
+Arm (a)'s random start is drawn from the job's seed, so the four motions of one seed share it
+(three random starts, not twelve): the report gives arm (a)'s silhouette by seed beside its
+silhouette by motion, which shows whether its policies sit by where they started.
 """)
 code(r"""
 c = data.arms.get("c", data.arms["preview"] if data.preview else None)

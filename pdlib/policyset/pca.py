@@ -418,11 +418,18 @@ def _subset_like(ps, ref):
     return ps.subset(rows)
 
 
-def _silhouette_2d(ps) -> float | None:
-    mot = motion_labels(ps)
-    if len(ps) < 3 or not 2 <= len(set(mot)) <= len(ps) - 1:
+def _silhouette_2d(ps, by: str = "motion") -> float | None:
+    """The silhouette of ``ps``'s motions (or, ``by="seed"``, of its seeds, when every policy
+    records one) in its own 2-D PCA; None where it is not defined."""
+    if by == "seed":
+        if ps.meta is None or any("seed" not in m for m in ps.meta):
+            return None
+        lab = [f"seed {m['seed']}" for m in ps.meta]
+    else:
+        lab = motion_labels(ps)
+    if len(ps) < 3 or not 2 <= len(set(lab)) <= len(ps) - 1:
         return None
-    return silhouette_score(fit_pca(ps, 2).project(ps), mot)
+    return silhouette_score(fit_pca(ps, 2).project(ps), lab)
 
 
 def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, *, min_silhouette: float = 0.5, min_gain: float = 0.3,
@@ -457,6 +464,9 @@ def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, *, min_silhoue
         if arm is not None:
             t.append(Target(f"silhouette, arm ({key}) (reported)", _silhouette_2d(arm), "reported", None,
                             f"{len(arm)} policies"))
+    if arm_a is not None:  # its random start is drawn from the seed: one seed's motions share it
+        t.append(Target("silhouette by seed, arm (a) (reported)", _silhouette_2d(arm_a, by="seed"), "reported", None,
+                        "the same policies labelled by their seed (their shared random start) instead of motion"))
     pca = fit_pca(motion_set)
     cum = pca.cumulative()
     # N policies span at most N - 1 directions: with N - 1 <= 12 the first 12 hold 100 % trivially
