@@ -441,8 +441,13 @@ def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, *, min_silhoue
     * on the motions of ``arm_a`` (random init, lambda 0), arm (c) restricted to them beats
       arm (a)'s silhouette by >= 0.3; arm (b) (T-pose start, lambda 0) reported beside, and arm
       (d) (the T-pose start with a pull that acts within a job, not in the paper) where given;
+    * arm (a)'s silhouette by seed (reported: its random start is drawn from the seed, so one
+      seed's motions share it);
     * the first 12 components of the motion set hold >= 80 % of its variance, and the number of
       components reaching 80 % on each arm (reported; it also depends on each arm's size N);
+    * per arm, and for the motion set on the arms' own motions and seeds, the share of the
+      variance between the motions' means and the bound it puts on the first 12 components
+      (:func:`variance_split`; reported);
     * at least 6 motions learnt (:func:`motion_quality`).
     """
     t = []
