@@ -222,8 +222,10 @@ def _colours(labels: list[str]) -> dict:
     return {n: cmap(i % cmap.N) for i, n in enumerate(names)}
 
 
-def scatter_arm(ax, arm: Arm, pcs=(0, 1), extra=(), highlight: int | None = None, summary: dict | None = None):
-    """One arm's policies on principal components ``pcs`` (0-based) of its own PCA."""
+def scatter_arm(ax, arm: Arm, pcs=(0, 1), extra=(), highlight: int | None = None, summary: dict | None = None,
+                seeds: bool = False):
+    """One arm's policies on principal components ``pcs`` (0-based) of its own PCA; ``seeds``:
+    each point marked with its seed (arm (a), whose random start is drawn from it)."""
     s = summary or arm_summary(arm)
     pca = s["pca"]
     i, j = pcs
@@ -234,6 +236,9 @@ def scatter_arm(ax, arm: Arm, pcs=(0, 1), extra=(), highlight: int | None = None
     for name, c in col.items():
         m = np.array([lab == name for lab in arm.labels])
         ax.scatter(x[m, i], x[m, j], s=36, color=c, label=f"{name} ({m.sum()})", edgecolor="k", linewidth=0.3)
+    if seeds and arm.ps.meta is not None and all("seed" in m for m in arm.ps.meta):
+        for k, m in enumerate(arm.ps.meta):
+            ax.annotate(f"s{m['seed']}", (x[k, i], x[k, j]), xytext=(4, 3), textcoords="offset points", fontsize=6)
     for name, theta, _ in extra:
         p = pca.project(theta[None], max(i, j) + 1)[0]
         off = np.linalg.norm(theta - pca.reconstruct(pca.project(theta[None]))[0])  # distance to the fitted span
@@ -263,7 +268,7 @@ def fig03_pca_clusters(profile: str, data: PCAData | None = None) -> list[Path]:
     arms = list(data.arms.values())
     fig, axes = plt.subplots(1, len(arms), figsize=(5.2 * len(arms), 4.6), squeeze=False)
     for ax, arm in zip(axes[0], arms):
-        scatter_arm(ax, arm, extra=data.extra.get(arm.key, ()))
+        scatter_arm(ax, arm, extra=data.extra.get(arm.key, ()), seeds=arm.key == "a")
     what = "cf. paper Fig. 3" if not data.preview else "NOT paper Fig. 3's data"
     fig.suptitle(f"2-D PCA of policy weights, coloured by motion ({what})\n{data.source}", fontsize=10,
                  color="firebrick" if data.preview else "k")  # fmt: skip
