@@ -94,3 +94,13 @@ def test_the_fine_tuned_set_is_the_first_one_built_in_full():
         assert {j.cnp for j in load_spec(name).jobs} == {ends["walk"]}  # the walk is the fast walks' CNP
     with pytest.raises(ValueError, match="unknown fine-tuned set 'nope'"):
         IP.ft_paths("quick", set_name="nope")
+
+
+def test_clip_labels_are_spread_apart_and_stay_in_the_panel():
+    # far apart: unchanged; close: pushed to the gap, as little as possible; at the top: pushed back down
+    assert IP._spread([0.1, 0.5, 0.9], gap=0.09) == [0.1, 0.5, 0.9]
+    got = IP._spread([0.40, 0.42, 0.43], gap=0.1)
+    assert np.allclose(got, [0.40, 0.50, 0.60])
+    got = IP._spread([0.2, 0.97, 0.99], gap=0.1)
+    assert np.allclose(got, [0.2, 0.9, 1.0]) and min(np.diff(got)) >= 0.1 - 1e-12
+    assert IP._spread([], gap=0.1) == []

@@ -254,6 +254,19 @@ def path_summary(result: dict) -> dict:
                 speed_spearman=rho, speed_ends=[float(speed[0]), float(speed[-1])])  # fmt: skip
 
 
+def _spread(fracs: list[float], gap: float) -> list[float]:
+    """Sorted positions moved apart to at least ``gap`` from each other, as little as possible
+    (pushed up from the lowest, then back down so the highest stays below 1)."""
+    out = list(fracs)
+    for i in range(1, len(out)):
+        out[i] = max(out[i], out[i - 1] + gap)
+    if out and out[-1] > 1.0:
+        out[-1] = 1.0
+        for i in range(len(out) - 2, -1, -1):
+            out[i] = min(out[i], out[i + 1] - gap)
+    return out
+
+
 def plot_paths(results: list[dict], name: str = "fig13_14_interpolation"):
     """Fall rate, forward speed, step frequency and DTW against s, one line per path, with the
     end clips' own speed and cadence dotted; saved as ``figures/<name>.png``. Returns ``(fig, png path)``."""
@@ -271,14 +284,17 @@ def plot_paths(results: list[dict], name: str = "fig13_14_interpolation"):
     from pdlib.evaluation import gait
 
     # the end clips' own speed and cadence (dotted): how far the policies keep up with their clips
+    # labelled in the right margin, outside the curves, spread apart where two clips' lines are close
     ends = sorted({m for r in results for m in r.get("key", {}).get("motions", [])})
-    for m in ends:
-        g = gait.clip_gait(m)
-        for ax, k in ((axes[1], "forward_speed"), (axes[2], "step_frequency")):
-            if np.isfinite(g[k]):
-                ax.axhline(g[k], color="0.55", ls=":", lw=0.9, zorder=0)
-                ax.annotate(f"{m} clip", (1.0, g[k]), xycoords=("axes fraction", "data"), fontsize=6, color="0.45",
-                            ha="right", va="bottom")  # fmt: skip
+    clips = {m: gait.clip_gait(m) for m in ends}
+    for ax, k in ((axes[1], "forward_speed"), (axes[2], "step_frequency")):
+        lines = sorted((g[k], m) for m, g in clips.items() if np.isfinite(g[k]))
+        for y, _ in lines:
+            ax.axhline(y, color="0.55", ls=":", lw=0.9, zorder=0)
+        lo, hi = ax.get_ylim()
+        at = _spread([(y - lo) / (hi - lo) for y, _ in lines], gap=0.09)
+        for (_, m), f in zip(lines, at):
+            ax.annotate(m, (1.01, f), xycoords="axes fraction", fontsize=6.5, color="0.4", va="center")
     for ax, (_, title, _) in zip(axes, panels):
         ax.set_xlabel("s")
         ax.set_title(title, fontsize=10)
@@ -287,7 +303,7 @@ def plot_paths(results: list[dict], name: str = "fig13_14_interpolation"):
     fig.legend(handles, labels, loc="lower center", ncol=min(3, max(1, len(labels))), fontsize=8, frameon=False)
     ns = sorted({r["key"]["settings"]["rollouts"] for r in results}) or [0]
     n = str(ns[0]) if len(ns) == 1 else f"{ns[0]}-{ns[-1]}"
-    fig.suptitle(f"Interpolating between two policies ({n} rollouts per point; medians over rollouts that did not fall)",
+    fig.suptitle(f"Interpolating between two policies ({n} rollouts per point; medians over rollouts that did not fall; dotted: the clips' own gait)",
                  fontsize=11)  # fmt: skip
     rows = (len(labels) + 2) // 3
     fig.tight_layout(rect=(0, 0.07 * rows, 1, 1))

@@ -401,21 +401,21 @@ def motion_quality(ps, max_fall_rate: float = 0.2, max_tracking_error: float = 0
     return out
 
 
-def _subset_motions(ps, keep: set[str]):
+def _subset_motions(ps, keep: set[str], seeds: set | None = None):
+    """The policies of ``ps`` of the motions ``keep`` and, where ``seeds`` is given and every one of
+    them records its seed, of those seeds."""
     mot = motion_labels(ps)
-    return ps.subset([i for i, m in enumerate(mot) if m in keep])
+    rows = [i for i, m in enumerate(mot) if m in keep]
+    if seeds is not None and None not in seeds and ps.meta is not None and all("seed" in ps.meta[i] for i in rows):
+        rows = [i for i in rows if ps.meta[i]["seed"] in seeds]
+    return ps.subset(rows)
 
 
 def _subset_like(ps, ref):
     """The policies of ``ps`` of the motions of ``ref`` and, where both record them, its seeds: the
     motion set on the ablation's terms (4 motions x seeds 0-2), so that a share compares like with like."""
-    keep = set(motion_labels(ref))
-    seeds = {m.get("seed") for m in ref.meta} if ref.meta is not None else {None}
-    mot = motion_labels(ps)
-    rows = [i for i, m in enumerate(mot) if m in keep]
-    if None not in seeds and ps.meta is not None and all("seed" in ps.meta[i] for i in rows):
-        rows = [i for i in rows if ps.meta[i]["seed"] in seeds]
-    return ps.subset(rows)
+    seeds = {m.get("seed") for m in ref.meta} if ref.meta is not None else None
+    return _subset_motions(ps, set(motion_labels(ref)), seeds)
 
 
 def _silhouette_2d(ps, by: str = "motion") -> float | None:
