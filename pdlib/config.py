@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
+import time
 from pathlib import Path
 
 PROFILES = ("quick", "full")
@@ -115,12 +116,23 @@ def loaded_code_version() -> str:
     return code_version()
 
 
-def software_versions() -> dict:
+_CHECKOUT_ASKED: list = []  # [(time.monotonic(), code_version())] of the last software_versions() call
+
+
+def software_versions(max_age_s: float = 0.0) -> dict:
     """What made a file, as policy files record it (``made_with``): ``code``, the code this
     process runs (:func:`loaded_code_version`), and ``checkout``, the checkout's version when the
     file is written, where it has moved on since (a set build's worker lives across commits);
-    and the versions of Python, NumPy, PyTorch and MuJoCo (read once per process)."""
-    loaded, now = loaded_code_version(), code_version()
+    and the versions of Python, NumPy, PyTorch and MuJoCo (read once per process).
+    ``max_age_s``: the checkout's version may be the one asked at most that long ago (a file
+    rewritten every training iteration need not ask git each time)."""
+    now_t = time.monotonic()
+    if _CHECKOUT_ASKED and now_t - _CHECKOUT_ASKED[0][0] <= max_age_s:
+        now = _CHECKOUT_ASKED[0][1]
+    else:
+        now = code_version()
+        _CHECKOUT_ASKED[:] = [(now_t, now)]
+    loaded = loaded_code_version()
     return {"code": loaded, **({"checkout": now} if now != loaded else {}), **_library_versions()}
 
 

@@ -96,6 +96,27 @@ def test_a_file_records_the_code_its_process_loaded_and_the_checkout_if_it_moved
     finally:
         config.loaded_code_version.cache_clear()
 
+def test_software_versions_asks_git_again_only_when_its_answer_is_older_than_asked(monkeypatch):
+    """A policy file is rewritten every training iteration: its ``checkout`` may be the one asked
+    up to ``max_age_s`` ago (two git calls, about 18 ms, each time otherwise); 0 asks afresh."""
+    from pdlib import config
+
+    calls = []
+    monkeypatch.setattr(config, "code_version", lambda: calls.append(1) or f"pdlib 0.1.0 (c{len(calls)})")
+    monkeypatch.setattr(config, "loaded_code_version", lambda: "pdlib 0.1.0 (loaded)")
+    monkeypatch.setattr(config, "_CHECKOUT_ASKED", [])
+    clock = [100.0]
+    monkeypatch.setattr(config.time, "monotonic", lambda: clock[0])
+    first = config.software_versions(max_age_s=60)
+    assert len(calls) == 1
+    clock[0] += 59
+    assert config.software_versions(max_age_s=60) == first and len(calls) == 1  # within the minute: reused
+    assert config.software_versions() != first and len(calls) == 2  # max_age_s 0: afresh
+    clock[0] += 61
+    config.software_versions(max_age_s=60)
+    assert len(calls) == 3  # older than asked: afresh
+
+
 def test_progress_bars_follow_the_caller_unless_pdlib_no_progress_is_set(monkeypatch):
     from pdlib.config import NO_PROGRESS_ENV, progress_bar
 

@@ -1,4 +1,5 @@
 import os
+import pickle
 import signal
 import subprocess
 import sys
@@ -230,6 +231,22 @@ def test_a_checkpoint_without_the_environment_state_still_resumes(tmp_path):
     torch.save(ck, out / "checkpoint.pt")
     pol, log = _train_in_steps(out, [3])
     assert [r["iteration"] for r in log] == [1, 2, 3] and pol.meta["resumes"] == [dict(iteration=2, exact=False)]
+
+
+def test_a_checkpoint_that_keeps_its_log_rows_unpickled_still_resumes_exactly(tmp_path):
+    """Checkpoints keep the log pickled by pickle itself (torch.save's pickler took 36 ms per
+    checkpoint for 1790 rows); those written before, with the rows themselves, resume the same."""
+    whole, log_w = _train_in_steps(tmp_path / "whole", [3])
+    out = tmp_path / "old"
+    _train_in_steps(out, [2])
+    ck = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert isinstance(ck["state"]["log"], bytes)
+    ck["state"]["log"] = pickle.loads(ck["state"]["log"])  # the older form
+    assert [r["iteration"] for r in ck["state"]["log"]] == [1, 2]
+    torch.save(ck, out / "checkpoint.pt")
+    pol, log = _train_in_steps(out, [3])
+    assert np.array_equal(pol.theta, whole.theta) and _same_rows(log, log_w)
+    assert pol.meta["resumes"] == [dict(iteration=2, exact=True)]
 
 
 def test_resume_takes_the_new_step_size(tmp_path):

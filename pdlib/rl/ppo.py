@@ -29,6 +29,7 @@ import dataclasses
 import io
 import json
 import math
+import pickle
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -290,9 +291,21 @@ class _LogWriter:
 
 
 def _state_dict(st: TrainState) -> dict:
-    """``dataclasses.asdict(st)`` without its deep copy of the log (the same pickled bytes; the
-    copy took 0.16 s per checkpoint after 4883 iterations)."""
-    return {f.name: getattr(st, f.name) for f in dataclasses.fields(st)}
+    """``dataclasses.asdict(st)`` without its deep copy of the log, and the log pickled here:
+    ``torch.save``'s own pickler walks every row's objects in Python (36 ms of a 46 ms checkpoint
+    after 1790 iterations), ``pickle.dumps`` of the same rows takes 1 ms. :func:`_load_state` reads
+    both this and the older form (the rows themselves)."""
+    d = {f.name: getattr(st, f.name) for f in dataclasses.fields(st)}
+    d["log"] = pickle.dumps(d["log"], protocol=pickle.HIGHEST_PROTOCOL)
+    return d
+
+
+def _load_state(d: dict) -> TrainState:
+    """The :class:`TrainState` of a checkpoint's ``state`` (either form of :func:`_state_dict`)."""
+    d = dict(d)
+    if isinstance(d.get("log"), bytes):
+        d["log"] = pickle.loads(d["log"])
+    return TrainState(**d)
 
 
 PHASES = ("physics", "sensing", "obs_reward", "policy_forward", "gae", "actor_update", "critic_update",
@@ -368,7 +381,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         if cfg.kl_target is None:  # a fixed step size is this run's config (a resume may lower it)
             opt_pi.param_groups[0]["lr"], opt_pi.param_groups[1]["lr"] = cfg.lr_actor, cfg.lr_actor * cfg.bias_lr_mult
             opt_v.param_groups[0]["lr"] = cfg.lr_critic
-        st = TrainState(**ck["state"])
+        st = _load_state(ck["state"])
         if ck.get("theta_cnp") is not None:
             theta_cnp = ck["theta_cnp"]
         if amp is not None and ck.get("amp") is not None:
@@ -546,7 +559,8 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                                     env_rng_seed=env_rng_seed, gen_seed=gen_seed,
                                     env=env.state_dict(), gen_state=gen.get_state(), ep_len=ep_len.copy()), ckpt_path)  # fmt: skip
             log_writer.write(st.log)
-            _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
+            _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta,
+                         last=st.samples >= cfg.samples or st.wall_s >= cfg.max_wall_s)
         # a snapshot each time the wall clock passes a multiple of the interval (whatever files a
         # copied or resumed run folder already holds)
         if cfg.snapshot_every_s > 0 and st.wall_s // cfg.snapshot_every_s > wall_before // cfg.snapshot_every_s:
@@ -591,14 +605,18 @@ def _brief(v) -> str:
     return t if len(t) <= 40 else t[:37] + "..."
 
 
-def _save_policy(path, actor, env_cfg: EnvConfig, cfg: PPOConfig, st: TrainState, cnp_name, extra):
+def _save_policy(path, actor, env_cfg: EnvConfig, cfg: PPOConfig, st: TrainState, cnp_name, extra,
+                 last: bool = False):
+    """Write the policy file as training stands. It is rewritten every iteration, so its
+    ``made_with`` (two git calls, about 18 ms) is asked at most once a minute, and afresh for the
+    ``last`` write of a run."""
     meta = dict(
         name=Path(path).stem, **env_cfg.to_meta(),  # the environment, read back by EnvConfig.from_meta
         cnp=cnp_name, cnp_lambda=cfg.cnp_lambda if cnp_name else 0.0,
         seed=cfg.seed, samples=st.samples, iterations=st.iteration, wall_s=round(st.wall_s, 1),
         cpu_s=round(st.cpu_s, 1), resumes=list(st.resumes),
         ppo={k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},
-        last_log=st.log[-1] if st.log else {}, made_with=software_versions(),
+        last_log=st.log[-1] if st.log else {}, made_with=software_versions(max_age_s=0.0 if last else 60.0),
     )  # fmt: skip
     meta.update(extra or {})
     P.save(path, actor, meta)
