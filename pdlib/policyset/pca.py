@@ -418,6 +418,10 @@ def _subset_like(ps, ref):
     return _subset_motions(ps, set(motion_labels(ref)), seeds)
 
 
+def _r3(x):
+    return x if x is None else round(x, 3)
+
+
 def _silhouette_2d(ps, by: str = "motion") -> float | None:
     """The silhouette of ``ps``'s motions (or, ``by="seed"``, of its seeds, when every policy
     records one) in its own 2-D PCA; None where it is not defined."""
@@ -458,11 +462,13 @@ def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, *, min_silhoue
         keep = set(motion_labels(arm_a))
         sub = _subset_motions(motion_set, keep)
         sil_c4, sil_a = _silhouette_2d(sub), _silhouette_2d(arm_a)
+        like = _subset_like(motion_set, arm_a)  # and on arm (a)'s seeds alone, like for like
+        sil_like = _silhouette_2d(like) if len(like) < len(sub) else None
         gain = None if sil_c4 is None or sil_a is None else sil_c4 - sil_a
         t.append(Target("silhouette gain over arm (a), same motions", gain, f">= {min_gain}",
                         None if gain is None else gain >= min_gain,
-                        f"(c) {sil_c4 if sil_c4 is None else round(sil_c4, 3)} on {len(sub)} vs (a) "
-                        f"{sil_a if sil_a is None else round(sil_a, 3)} on {len(arm_a)}: {', '.join(sorted(keep))}"))
+                        f"(c) {_r3(sil_c4)} on {len(sub)} vs (a) {_r3(sil_a)} on {len(arm_a)}: {', '.join(sorted(keep))}"
+                        + (f"; (c) on (a)'s seeds alone {_r3(sil_like)} on {len(like)}" if sil_like is not None else "")))
     else:
         t.append(Target("silhouette gain over arm (a), same motions", None, f">= {min_gain}", None, "arm (a) not given"))
     for key, arm in (("b", arm_b), ("d", arm_d)):
