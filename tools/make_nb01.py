@@ -274,6 +274,10 @@ md(r"""
 * On the motion set the 2-D picture separates the motions (the silhouette target), yet the first
   12 components hold less of the variance than the paper's 80 %: within a motion the five seeds
   differ in many directions, which PCA counts and the 2-D picture hides (Section 5 prints both numbers).
+* The ablation's arm (a) (random starts, no pull) is the counterpart: in 2-D its policies sit by
+  the random start their seed drew, not by motion (Section 5: its silhouette by seed against by
+  motion), so the gain over it measures what the shared start does. Arm (b) (the T-pose start
+  without the pull) separates the start from the pull once it is built.
 * The preview (the quick profile) shows something the paper does not: walks on five bodies
   from one CNP do not separate by body in 2-D; the seed matters as much.
 
