@@ -148,9 +148,12 @@ own cluster and `b` to the nearest other cluster; 1 is tight, far-apart clusters
 code(r"""
 (path,) = reproduce.make("fig03", PROFILE)
 display(Image(filename=str(path)))
-for arm in data.arms.values():
+for key, arm in data.arms.items():
     s = F.arm_summary(arm)
     print(f"\n{arm.title}\n{s['stats'].table()}")
+    if key == "a":  # its random start is drawn from the seed: the same points, grouped by start
+        starts = [f"seed {m['seed']} (start)" for m in arm.ps.meta]
+        print(f"\n{arm.title}, grouped by seed\n{PC.cluster_stats(s['scores'], starts).table()}")
 """)
 md(r"""
 **Honest reading of the preview** (measured when this notebook was written; the cell above
