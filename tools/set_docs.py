@@ -30,10 +30,14 @@ def summary(spec: builder.SetSpec, out: str | Path | None = None) -> str:
     """``N of M built; falls ...: walk a-b % (5 seeds), ...``, motion types in the spec's order."""
     man = builder.read_manifest(Path(out) if out else spec.default_out(), spec)
     by: dict[str, list[dict]] = {}
+    # a set whose arms share motions (the ablation: a group's tag starts its jobs' names) names each arm's
+    arms = {(j.motion, j.cnp, j.cnp_lambda) for j in spec.jobs}
+    shared = len(arms) > len({j.motion for j in spec.jobs})
     for j in spec.jobs:
-        by.setdefault(j.motion, [])
+        key = f"{j.name.split('-')[0]} {j.motion}" if shared else j.motion
+        by.setdefault(key, [])
         if j.name in man["jobs"]:
-            by[j.motion].append(man["jobs"][j.name])
+            by[key].append(man["jobs"][j.name])
     parts = []
     for motion, es in by.items():
         if not es:
