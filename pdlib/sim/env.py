@@ -10,10 +10,11 @@ Physics (chosen by measurement, see README "Simulation speed"):
 * MuJoCo evaluates sensors inside ``mj_step`` *before* it integrates, so the sensor data of the
   last substep describe the state one substep (1/150 s) earlier. After the substeps each step
   therefore makes one more batched ``mujoco.rollout`` call of a *sensing* copy of each model
-  (timestep 0, contacts and constraints off): it integrates nothing and returns the sensors of the
+  (timestep 0, contacts, constraints and forces off): it integrates nothing and returns the sensors of the
   state at the end of the step, so observation, reward and termination all describe that state
-  (tested against a fresh ``mj_forward``). It costs about a tenth of the 5 substeps (measured,
-  128 walk characters on 2 cores: 1.05 ms against 10.7 ms). Ground contacts are the exception:
+  (tested against a fresh ``mj_forward``). It cost about a tenth of the 5 substeps (measured,
+  128 walk characters on 2 cores: 1.05 ms against 10.7 ms), a third less since it skips the
+  forces and the implicit integrator (:func:`_sensing_model`). Ground contacts are the exception:
   a step ends on a contact seen in any of the states it integrated from (substep starts), so a
   contact made in the very last substep ends the next step.
 
@@ -328,6 +329,25 @@ def build_reference(clip: M.MotionClip, morph, episode_steps: int, heading: str 
 ####################################################################################################
 
 
+# What a sensing step can skip: the position and velocity sensors depend on qpos and qvel alone,
+# so forces, their derivatives and the implicit integrator's factorisation are wasted work there
+# (bit for bit the same sensors without them; a third cheaper, measured in session 22).
+_SENSING_OFF = ("CONTACT", "CONSTRAINT", "ACTUATION", "SPRING", "DAMPER", "GRAVITY", "CLAMPCTRL", "EULERDAMP")
+
+
+def _sensing_model(m):
+    """A copy of ``m`` whose one rollout step returns the sensors of the state it starts from and
+    moves nothing: timestep 0, the explicit Euler integrator, contacts, constraints and every force off."""
+    import mujoco
+
+    ms = copy.deepcopy(m)
+    ms.opt.timestep = 0.0
+    ms.opt.integrator = int(mujoco.mjtIntegrator.mjINT_EULER)
+    for name in _SENSING_OFF:
+        ms.opt.disableflags |= int(getattr(mujoco.mjtDisableBit, "mjDSBL_" + name))
+    return ms
+
+
 def _as_list(x, n: int) -> list:
     return list(x) if isinstance(x, (list, tuple)) else [x] * n
 
@@ -401,12 +421,7 @@ class ImitationEnv:
         self.models = [self._models[(m, t)] for m, t in zip(self.morphs, self.terrains)]
         # sensing copies: timestep 0 (nothing moves), contacts and constraints off; one rollout
         # step of these returns the sensors of the current state (see the module docstring)
-        self._sense_models = {}
-        for key, mm in self._models.items():
-            ms = copy.deepcopy(mm)
-            ms.opt.timestep = 0.0
-            ms.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
-            self._sense_models[key] = ms
+        self._sense_models = {key: _sensing_model(mm) for key, mm in self._models.items()}
         self.sense_models = [self._sense_models[(m, t)] for m, t in zip(self.morphs, self.terrains)]
         sizes = {(mm.nq, mm.nv, mm.nu, mm.nsensordata, mm.nhfielddata, mm.ngeom) for mm in self._models.values()}
         if len(sizes) != 1:
