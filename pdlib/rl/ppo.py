@@ -545,7 +545,8 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         if bar is not None:
             bar.update(T * N)
             bar.set_postfix(rew=row["mean_reward"], ep_len=row["episode_len"], refresh=False)
-        if st.iteration % cfg.checkpoint_every == 0 or st.samples >= cfg.samples or st.wall_s >= cfg.max_wall_s:
+        ends = st.samples >= cfg.samples or st.wall_s >= cfg.max_wall_s  # this iteration is the run's last
+        if st.iteration % cfg.checkpoint_every == 0 or ends:
             # the two seeds are what an older checkpoint resumed from; they are still drawn (and
             # kept), so that a run that is never interrupted gives the same policy as before.
             # The checkpoint first: it holds the log too, so a kill between the two writes leaves
@@ -560,7 +561,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                                     env=env.state_dict(), gen_state=gen.get_state(), ep_len=ep_len.copy()), ckpt_path)  # fmt: skip
             log_writer.write(st.log)
             _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta,
-                         last=st.samples >= cfg.samples or st.wall_s >= cfg.max_wall_s)
+                         last=ends)
         # a snapshot each time the wall clock passes a multiple of the interval (whatever files a
         # copied or resumed run folder already holds)
         if cfg.snapshot_every_s > 0 and st.wall_s // cfg.snapshot_every_s > wall_before // cfg.snapshot_every_s:
