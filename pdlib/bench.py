@@ -71,8 +71,9 @@ def sim(num_envs: int = 128, control_steps: int = 60, repeats: int = 3, seed: in
     )  # fmt: skip
 
 
-def train(iterations: int = 40, seed: int = 0, threads: int | None = None) -> dict:
-    """Samples/s of a short training run against the physics limit, with a breakdown by phase."""
+def train(iterations: int = 40, seed: int = 0, threads: int | None = None, overlap_critic: str = "auto") -> dict:
+    """Samples/s of a short training run against the physics limit, with a breakdown by phase
+    (``overlap_critic``: :attr:`pdlib.rl.ppo.PPOConfig.overlap_critic`)."""
     import tempfile
 
     import torch
@@ -81,7 +82,7 @@ def train(iterations: int = 40, seed: int = 0, threads: int | None = None) -> di
     from pdlib.sim.env import EnvConfig
 
     env_cfg = EnvConfig(motion="walk", **({} if threads is None else dict(nthread=threads)))
-    cfg = ppo.PPOConfig(seed=seed)
+    cfg = ppo.PPOConfig(seed=seed, overlap_critic=overlap_critic)
     cfg.samples = iterations * cfg.batch
     timing: dict = {}
     with tempfile.TemporaryDirectory() as d:

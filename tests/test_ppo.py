@@ -205,6 +205,29 @@ def test_a_resumed_run_gives_the_policy_of_the_uninterrupted_run(tmp_path, rewar
     assert whole.meta["resumes"] == [] and parts.meta["resumes"] == [dict(iteration=2, exact=True), dict(iteration=3, exact=True)]
 
 
+def test_the_critic_on_its_own_thread_changes_nothing_learned(tmp_path):
+    """The critic's steps beside the actor's on a second thread, or after them on this one: the
+    same theta, critic, optimiser states and log, bit for bit (the walk from a CNP, 3 iterations)."""
+    import torch
+
+    cnp = ppo.train(EnvConfig(motion="tpose"), tiny_cfg(samples=8 * 16), tmp_path / "tp", progress=False)
+    runs = {}
+    for mode in ("on", "off"):
+        out = tmp_path / mode
+        path = ppo.train(EnvConfig(motion="walk", init_noise=0.05, nthread=2), tiny_cfg(samples=3 * 8 * 16, overlap_critic=mode),
+                         out, cnp=cnp, progress=False)  # fmt: skip
+        runs[mode] = (P.load(path).theta, torch.load(out / "checkpoint.pt", weights_only=False), ppo.load_log(out / "log.csv"))
+    (th_on, ck_on, log_on), (th_off, ck_off, log_off) = runs["on"], runs["off"]
+    assert np.array_equal(th_on, th_off) and _same_rows(log_on, log_off)
+    for part in ("critic", "actor"):
+        assert all(torch.equal(ck_on[part][k], ck_off[part][k]) for k in ck_on[part])
+    assert all(torch.equal(a, b) for k in ("exp_avg", "exp_avg_sq")
+               for a, b in zip((s[k] for s in ck_on["opt_v"]["state"].values()), (s[k] for s in ck_off["opt_v"]["state"].values())))
+    assert all(r["loss_v"] > 0 for r in log_on)
+    with pytest.raises(ValueError, match="overlap_critic"):
+        ppo.train(EnvConfig(motion="walk"), tiny_cfg(overlap_critic="yes"), tmp_path / "bad", progress=False)
+
+
 def test_a_kill_after_the_checkpoint_leaves_no_file_behind_it(tmp_path):
     """Killed after the checkpoint of iteration 3 and before its log row and policy file, a run
     resumed with a budget the checkpoint already meets writes both from the checkpoint (before,

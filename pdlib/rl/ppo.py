@@ -19,7 +19,9 @@ Key equations::
 
 Pseudocode: for each iteration: roll out ``horizon`` steps of ``num_envs`` characters; compute
 GAE; for ``epochs`` passes over shuffled minibatches: step the actor on L_clip + CNP and the
-critic on the value error; log; checkpoint (atomic) so a killed run resumes where it stopped.
+critic on the value error (the critic's steps on a second thread beside the actor's when the
+job has a core to spare: ``PPOConfig.overlap_critic``); log; checkpoint (atomic) so a killed run
+resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import io
 import json
 import math
 import pickle
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -123,6 +126,12 @@ class PPOConfig:
     quality against wall time); 0 = none"""
     checkpoint_every: int = 1
     """iterations between checkpoints (1: a kill loses no finished iteration)"""
+    overlap_critic: str = "auto"
+    """run the critic's minibatch steps on a second thread beside the actor's ("on", "off";
+    "auto": on when the rollout pool has two or more threads, i.e. the job has a core to spare
+    in the update, where MuJoCo is idle). The two networks share nothing but the batch and its
+    shuffled order, so the policy, the critic and the log are the same bit for bit either way
+    (a test checks); only the wall time differs"""
 
     @property
     def batch(self) -> int:
@@ -232,6 +241,37 @@ class Critic(nn.Module):
         return self.v(self.norm(obs)).squeeze(-1)
 
 
+class _CriticSteps(threading.Thread):
+    """The critic's Adam steps over one iteration's minibatches (``mbs``, index tensors): run on
+    its own thread beside the actor's steps (:meth:`start`, then :meth:`join`) or inline
+    (:meth:`run`). torch releases the GIL in its kernels, so the two overlap on two cores. An
+    exception is raised again by :meth:`join`."""
+
+    def __init__(self, critic, opt, v_in, ret, mbs, max_grad_norm, losses: list):
+        super().__init__(name="pdlib-critic", daemon=True)
+        self.critic, self.opt, self.v_in, self.ret, self.mbs = critic, opt, v_in, ret, mbs
+        self.max_grad_norm, self.losses, self.error = max_grad_norm, losses, None
+
+    def run(self):
+        try:
+            for mb in self.mbs:
+                loss_v = ((self.critic.v(self.v_in[mb]).squeeze(-1) - self.ret[mb]) ** 2).mean()  # critic(b_obs[mb])
+                self.opt.zero_grad()
+                loss_v.backward()
+                nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+                self.opt.step()
+                self.losses.append(float(loss_v.detach()))
+        except BaseException as e:  # noqa: BLE001 -- handed to the training thread
+            self.error = e
+            if threading.current_thread() is not self:
+                raise
+
+    def join(self, timeout=None):
+        super().join(timeout)
+        if self.error is not None:
+            raise self.error
+
+
 ####################################################################################################
 # Training
 ####################################################################################################
@@ -327,6 +367,8 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
     if cfg.batch % cfg.minibatch == 1:  # its advantage would be normalised by the std of one number: NaN
         raise ValueError(f"num_envs * horizon = {cfg.batch} leaves a last minibatch of 1 sample (minibatch "
                          f"{cfg.minibatch}), whose normalised advantage is NaN: change num_envs, horizon or minibatch")
+    if cfg.overlap_critic not in ("auto", "on", "off"):
+        raise ValueError(f"overlap_critic must be 'auto', 'on' or 'off', not {cfg.overlap_critic!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     name = name or env_cfg.motion
@@ -417,6 +459,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         # checkpoint already meets ends the run without another iteration (and so without writing them)
         log_writer.write(st.log)
         _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
+    overlap = cfg.overlap_critic == "on" or (cfg.overlap_critic == "auto" and env.cfg.nthread >= 2)
     tm = dict.fromkeys(PHASES, 0.0)
     t_loop, samples0 = time.perf_counter(), st.samples
     t_start = time.perf_counter() - st.wall_s
@@ -481,49 +524,51 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             v_in = critic.norm(b_obs)
             pi_in = actor.norm(b_obs) if actor.norm is not None else b_obs
         stats = dict(loss_pi=[], loss_v=[], loss_cnp=[], approx_kl=[], clipfrac=[])
-        idx = np.arange(T * N)
         rng = np.random.default_rng(cfg.seed + st.iteration)
+        # every epoch's shuffled order first: the actor's and the critic's steps walk the same
+        # minibatches, each network on its own (nothing of one enters the other's loss or step)
+        order = []
         for _ in range(cfg.epochs):
+            idx = np.arange(T * N) if not order else order[-1].copy()
             rng.shuffle(idx)
-            for s in range(0, T * N, cfg.minibatch):
-                t0 = time.perf_counter()
-                mb = torch.as_tensor(idx[s : s + cfg.minibatch])
-                mu = actor.pi(pi_in[mb])  # actor(b_obs[mb])
-                new_logp = gaussian_log_prob(b_act[mb], mu, actor.action_std, full_scale=True).sum(-1)  # actor.dist
-                a_mb = b_adv[mb]
-                a_mb = (a_mb - a_mb.mean()) / (a_mb.std() + 1e-8)
-                loss_pi = clipped_surrogate(new_logp, b_logp[mb], a_mb, cfg.clip)
-                with torch.set_grad_enabled(not cfg.cnp_decoupled):  # decoupled: only logged
-                    loss_cnp = cnp_penalty(actor, theta_cnp, cfg.cnp_lambda)  # Eq. (CNP)
-                opt_pi.zero_grad()
-                (loss_pi if cfg.cnp_decoupled else loss_pi + loss_cnp).backward()
-                nn.utils.clip_grad_norm_(actor.parameters(), cfg.max_grad_norm)
-                opt_pi.step()
-                if cfg.cnp_decoupled and theta_cnp is not None:
-                    cnp_step(actor, theta_cnp, cfg.cnp_lambda, opt_pi)
-                t1 = time.perf_counter()
-                tm["actor_update"] += t1 - t0
-                loss_v = ((critic.v(v_in[mb]).squeeze(-1) - b_ret[mb]) ** 2).mean()  # critic(b_obs[mb])
-                opt_v.zero_grad()
-                loss_v.backward()
-                nn.utils.clip_grad_norm_(critic.parameters(), cfg.max_grad_norm)
-                opt_v.step()
-                tm["critic_update"] += time.perf_counter() - t1
-                with torch.no_grad():
-                    lr_ = new_logp - b_logp[mb]
-                    ratio = torch.exp(lr_)
-                    kl = float(((torch.exp(lr_) - 1) - lr_).mean())
-                    stats["approx_kl"].append(kl)
-                    stats["clipfrac"].append(float(((ratio - 1).abs() > cfg.clip).float().mean()))
-                if cfg.kl_target is not None:  # adaptive step size (rl_games' "adaptive" schedule)
-                    for g, top in zip(opt_pi.param_groups, (cfg.lr_actor, cfg.lr_actor * cfg.bias_lr_mult)):
-                        if kl > 2.0 * cfg.kl_target:
-                            g["lr"] = max(g["lr"] / 1.5, 1e-6)
-                        elif kl < 0.5 * cfg.kl_target:
-                            g["lr"] = min(g["lr"] * 1.5, top)
-                stats["loss_pi"].append(float(loss_pi.detach()))
-                stats["loss_v"].append(float(loss_v.detach()))
-                stats["loss_cnp"].append(float(loss_cnp.detach()))
+            order.append(idx)
+        mbs = [torch.as_tensor(idx[s : s + cfg.minibatch]) for idx in order for s in range(0, T * N, cfg.minibatch)]
+        critic_job = _CriticSteps(critic, opt_v, v_in, b_ret, mbs, cfg.max_grad_norm, stats["loss_v"])
+        if overlap:
+            critic_job.start()
+        t0 = time.perf_counter()
+        for mb in mbs:
+            mu = actor.pi(pi_in[mb])  # actor(b_obs[mb])
+            new_logp = gaussian_log_prob(b_act[mb], mu, actor.action_std, full_scale=True).sum(-1)  # actor.dist
+            a_mb = b_adv[mb]
+            a_mb = (a_mb - a_mb.mean()) / (a_mb.std() + 1e-8)
+            loss_pi = clipped_surrogate(new_logp, b_logp[mb], a_mb, cfg.clip)
+            with torch.set_grad_enabled(not cfg.cnp_decoupled):  # decoupled: only logged
+                loss_cnp = cnp_penalty(actor, theta_cnp, cfg.cnp_lambda)  # Eq. (CNP)
+            opt_pi.zero_grad()
+            (loss_pi if cfg.cnp_decoupled else loss_pi + loss_cnp).backward()
+            nn.utils.clip_grad_norm_(actor.parameters(), cfg.max_grad_norm)
+            opt_pi.step()
+            if cfg.cnp_decoupled and theta_cnp is not None:
+                cnp_step(actor, theta_cnp, cfg.cnp_lambda, opt_pi)
+            with torch.no_grad():
+                lr_ = new_logp - b_logp[mb]
+                ratio = torch.exp(lr_)
+                kl = float(((torch.exp(lr_) - 1) - lr_).mean())
+                stats["approx_kl"].append(kl)
+                stats["clipfrac"].append(float(((ratio - 1).abs() > cfg.clip).float().mean()))
+            if cfg.kl_target is not None:  # adaptive step size (rl_games' "adaptive" schedule)
+                for g, top in zip(opt_pi.param_groups, (cfg.lr_actor, cfg.lr_actor * cfg.bias_lr_mult)):
+                    if kl > 2.0 * cfg.kl_target:
+                        g["lr"] = max(g["lr"] / 1.5, 1e-6)
+                    elif kl < 0.5 * cfg.kl_target:
+                        g["lr"] = min(g["lr"] * 1.5, top)
+            stats["loss_pi"].append(float(loss_pi.detach()))
+            stats["loss_cnp"].append(float(loss_cnp.detach()))
+        t1 = time.perf_counter()
+        tm["actor_update"] += t1 - t0
+        critic_job.join() if overlap else critic_job.run()  # overlapped: the wait for what is left of it
+        tm["critic_update"] += time.perf_counter() - t1
         # ---- log and checkpoint ---------------------------------------------------------------------
         t_log = time.perf_counter()
         st.iteration += 1

@@ -1,0 +1,59 @@
+"""Wall-clock A/B of the critic's steps on their own thread (``PPOConfig.overlap_critic``) in one
+process: short ``pdlib bench train`` runs alternated ABBA, medians per side (issue 16).
+
+    python tools/overlap_ab.py --rounds 6 --iterations 12 [--pause PATTERN]
+
+``--pause`` as in ``tools/bench_ab.py``: SIGSTOP the matching processes (a set build) while measuring.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import statistics
+import subprocess
+
+from pdlib import bench
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rounds", type=int, default=6, help="ABBA rounds (each runs both sides twice)")
+    ap.add_argument("--iterations", type=int, default=12, help="PPO iterations per run")
+    ap.add_argument("--threads", type=int, default=None, help="rollout pool threads (default: every core)")
+    ap.add_argument("--pause", default=None, help="pgrep -f pattern of processes to stop while measuring")
+    a = ap.parse_args()
+    pids = []
+    if a.pause:
+        pids = [int(p) for p in subprocess.run(["pgrep", "-f", a.pause], capture_output=True, text=True).stdout.split()]
+        pids = [p for p in pids if p != os.getpid()]
+        for p in pids:
+            os.kill(p, signal.SIGSTOP)
+    runs: dict = {"off": [], "on": []}
+    try:
+        for _ in range(a.rounds):
+            for side in ("off", "on", "on", "off"):
+                runs[side].append(bench.train(iterations=a.iterations, threads=a.threads, overlap_critic=side))
+    finally:
+        for p in pids:
+            os.kill(p, signal.SIGCONT)
+    out = {}
+    for side, rs in runs.items():
+        med = {k: statistics.median(r["breakdown_s"][k] for r in rs) for k in rs[0]["breakdown_s"]}
+        out[side] = dict(samples_per_s=statistics.median(r["samples_per_s"] for r in rs),
+                         runs=[r["samples_per_s"] for r in rs],
+                         update_s=statistics.median(r["breakdown_s"]["actor_update"] + r["breakdown_s"]["critic_update"] for r in rs),
+                         breakdown_s={k: round(v, 3) for k, v in med.items()}, samples=rs[0]["samples"])  # fmt: skip
+    # the ratio of each ABBA pair's sums: the machine's drift cancels within a pair
+    pairs = [sum(runs["on"][2 * i + j]["samples_per_s"] for j in (0, 1)) / sum(runs["off"][2 * i + j]["samples_per_s"] for j in (0, 1))
+             for i in range(a.rounds)]  # fmt: skip
+    out["speedup_per_round"] = [round(p, 3) for p in pairs]
+    out["speedup_median"] = round(statistics.median(pairs), 3)
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
