@@ -11,12 +11,30 @@ timings do not share the cores with them.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
 import statistics
 import subprocess
 import sys
+
+
+@contextlib.contextmanager
+def paused(pattern: str | None):
+    """SIGSTOP the processes whose command line matches ``pattern`` (``pgrep -f``; None: none)
+    for the duration of the block, SIGCONT after (also on an error)."""
+    pids = []
+    if pattern:
+        pids = [int(p) for p in subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout.split()]
+        pids = [p for p in pids if p != os.getpid()]
+        for p in pids:
+            os.kill(p, signal.SIGSTOP)
+    try:
+        yield pids
+    finally:
+        for p in pids:
+            os.kill(p, signal.SIGCONT)
 
 
 def bench(root: str, what: str) -> dict:
@@ -33,21 +51,12 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=4, help="ABBA rounds of bench train (bench sim: half as many)")
     ap.add_argument("--pause", default=None, help="pgrep -f pattern of processes to stop while measuring")
     a = ap.parse_args()
-    pids = []
-    if a.pause:
-        pids = [int(p) for p in subprocess.run(["pgrep", "-f", a.pause], capture_output=True, text=True).stdout.split()]
-        pids = [p for p in pids if p != os.getpid()]
-        for p in pids:
-            os.kill(p, signal.SIGSTOP)
-    try:
-        res: dict = {}
+    res: dict = {}
+    with paused(a.pause):
         for what, rounds in (("train", a.rounds), ("sim", max(1, a.rounds // 2))):
             for r in range(rounds):
                 for side in (("old", "new") if r % 2 == 0 else ("new", "old")):
                     res.setdefault((what, side), []).append(bench(getattr(a, side), what))
-    finally:
-        for p in pids:
-            os.kill(p, signal.SIGCONT)
     med = statistics.median
     for side in ("old", "new"):
         tr, sm = res[("train", side)], res[("sim", side)]

@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import signal
 import statistics
-import subprocess
+
+from bench_ab import paused  # tools/, beside this script
 
 from pdlib import bench
 
@@ -25,20 +24,11 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=None, help="rollout pool threads (default: every core)")
     ap.add_argument("--pause", default=None, help="pgrep -f pattern of processes to stop while measuring")
     a = ap.parse_args()
-    pids = []
-    if a.pause:
-        pids = [int(p) for p in subprocess.run(["pgrep", "-f", a.pause], capture_output=True, text=True).stdout.split()]
-        pids = [p for p in pids if p != os.getpid()]
-        for p in pids:
-            os.kill(p, signal.SIGSTOP)
     runs: dict = {"off": [], "on": []}
-    try:
+    with paused(a.pause):
         for _ in range(a.rounds):
             for side in ("off", "on", "on", "off"):
                 runs[side].append(bench.train(iterations=a.iterations, threads=a.threads, overlap_critic=side))
-    finally:
-        for p in pids:
-            os.kill(p, signal.SIGCONT)
     out = {}
     for side, rs in runs.items():
         med = {k: statistics.median(r["breakdown_s"][k] for r in rs) for k in rs[0]["breakdown_s"]}
