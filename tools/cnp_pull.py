@@ -69,10 +69,11 @@ def main(argv: list[str] | None = None) -> int:
     rows = [x for xs in by.values() for x in xs]
     for motion, xs in [*by.items(), ("all", rows)]:
         ks = [x["k"] for x in xs if x["k"] == x["k"]]
-        print(f"| {motion} | {len(xs)} | {min(x['dist'] for x in xs):.2f}-{max(x['dist'] for x in xs):.2f} | "
-              f"{med(x['ratio'] for x in xs):.3f} | {med(ks):.2e} ({len(xs) - len(ks)} without slowdown) | "
-              f"{med(x['k_pred'] for x in xs):.1e} | {med(x['two_kT'] for x in xs):.2f} | {med(x['lambda_for_3'] for x in xs):.2f} |"
-              if ks else f"| {motion} | {len(xs)} | ... | {med(x['ratio'] for x in xs):.3f} | no slowdown | | | |")  # fmt: skip
+        head = (f"| {motion} | {len(xs)} | {min(x['dist'] for x in xs):.2f}-{max(x['dist'] for x in xs):.2f} | "
+                f"{med(x['ratio'] for x in xs):.3f} |")  # fmt: skip
+        print(f"{head} {med(ks):.2e} ({len(xs) - len(ks)} without slowdown) | {med(x['k_pred'] for x in xs):.1e} | "
+              f"{med(x['two_kT'] for x in xs):.2f} | {med(x['lambda_for_3'] for x in xs):.2f} |"
+              if ks else f"{head} no slowdown | | | |")  # fmt: skip
     return 0
 
 
