@@ -242,29 +242,30 @@ class Critic(nn.Module):
 
 
 class _CriticSteps(threading.Thread):
-    """The critic's Adam steps over one iteration's minibatches (``mbs``, index tensors): run on
-    its own thread beside the actor's steps (:meth:`start`, then :meth:`join`) or inline
-    (:meth:`run`). torch releases the GIL in its kernels, so the two overlap on two cores. An
-    exception is raised again by :meth:`join`."""
+    """The critic's Adam steps over one iteration's minibatches (``mbs``, index tensors): on
+    its own thread beside the actor's steps (:meth:`start`, then :meth:`join`, which raises
+    again what the thread raised) or inline (:meth:`steps`). torch releases the GIL in its
+    kernels, so the two overlap on two cores."""
 
     def __init__(self, critic, opt, v_in, ret, mbs, max_grad_norm, losses: list):
         super().__init__(name="pdlib-critic", daemon=True)
         self.critic, self.opt, self.v_in, self.ret, self.mbs = critic, opt, v_in, ret, mbs
         self.max_grad_norm, self.losses, self.error = max_grad_norm, losses, None
 
-    def run(self):
+    def steps(self):
+        for mb in self.mbs:
+            loss_v = ((self.critic.v(self.v_in[mb]).squeeze(-1) - self.ret[mb]) ** 2).mean()  # critic(b_obs[mb])
+            self.opt.zero_grad()
+            loss_v.backward()
+            nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+            self.opt.step()
+            self.losses.append(float(loss_v.detach()))
+
+    def run(self):  # the thread
         try:
-            for mb in self.mbs:
-                loss_v = ((self.critic.v(self.v_in[mb]).squeeze(-1) - self.ret[mb]) ** 2).mean()  # critic(b_obs[mb])
-                self.opt.zero_grad()
-                loss_v.backward()
-                nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
-                self.opt.step()
-                self.losses.append(float(loss_v.detach()))
-        except BaseException as e:  # noqa: BLE001 -- handed to the training thread
+            self.steps()
+        except BaseException as e:  # noqa: BLE001 -- handed to the training thread by join
             self.error = e
-            if threading.current_thread() is not self:
-                raise
 
     def join(self, timeout=None):
         super().join(timeout)
@@ -567,7 +568,10 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             stats["loss_cnp"].append(float(loss_cnp.detach()))
         t1 = time.perf_counter()
         tm["actor_update"] += t1 - t0
-        critic_job.join() if overlap else critic_job.run()  # overlapped: the wait for what is left of it
+        if overlap:
+            critic_job.join()  # the wait for what is left of it
+        else:
+            critic_job.steps()
         tm["critic_update"] += time.perf_counter() - t1
         # ---- log and checkpoint ---------------------------------------------------------------------
         t_log = time.perf_counter()
