@@ -280,7 +280,8 @@ md(r"""
 * The ablation's arm (a) (random starts, no pull) is the counterpart: in 2-D its policies sit by
   the random start their seed drew, not by motion (Section 5: its silhouette by seed against by
   motion), so the gain over it measures what the shared start does. Arm (b) (the T-pose start
-  without the pull) separates the start from the pull once it is built.
+  without the pull) separates the start from the pull: its motions cluster as tightly as the motion
+  set's on the same motions and seeds (Section 5 prints both), so at lambda 0.02 the start does it.
 * The preview (the quick profile) shows something the paper does not: walks on five bodies
   from one CNP do not separate by body in 2-D; the seed matters as much.
 
