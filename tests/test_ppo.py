@@ -205,27 +205,83 @@ def test_a_resumed_run_gives_the_policy_of_the_uninterrupted_run(tmp_path, rewar
     assert whole.meta["resumes"] == [] and parts.meta["resumes"] == [dict(iteration=2, exact=True), dict(iteration=3, exact=True)]
 
 
-def test_the_critic_on_its_own_thread_changes_nothing_learned(tmp_path):
-    """The critic's steps beside the actor's on a second thread, or after them on this one: the
-    same theta, critic, optimiser states and log, bit for bit (the walk from a CNP, 3 iterations)."""
+def test_the_critic_on_its_own_thread_changes_nothing_learned(tmp_path, monkeypatch):
+    """The critic's steps beside the actor's and the next rollout on a second thread, or after the
+    actor's on this one: every checkpoint the run writes (networks, optimiser states, environment,
+    generators, log) the same bit for bit, and so the policy (the walk from a CNP, 4 iterations,
+    episodes truncated at 0.3 s so that values of final observations are bootstrapped)."""
+    import io
+
     import torch
 
     cnp = ppo.train(EnvConfig(motion="tpose"), tiny_cfg(samples=8 * 16), tmp_path / "tp", progress=False)
+    save = ppo._atomic_torch_save
     runs = {}
     for mode in ("on", "off"):
+        written = []
+
+        def keep(obj, path, written=written):  # each checkpoint as it is written (a copy: tensors change later)
+            buf = io.BytesIO()
+            torch.save(obj, buf)
+            written.append(torch.load(io.BytesIO(buf.getvalue()), weights_only=False))
+            save(obj, path)
+
+        monkeypatch.setattr(ppo, "_atomic_torch_save", keep)
         out = tmp_path / mode
-        path = ppo.train(EnvConfig(motion="walk", init_noise=0.05, nthread=2), tiny_cfg(samples=3 * 8 * 16, overlap_critic=mode),
-                         out, cnp=cnp, progress=False)  # fmt: skip
-        runs[mode] = (P.load(path).theta, torch.load(out / "checkpoint.pt", weights_only=False), ppo.load_log(out / "log.csv"))
-    (th_on, ck_on, log_on), (th_off, ck_off, log_off) = runs["on"], runs["off"]
-    assert np.array_equal(th_on, th_off) and _same_rows(log_on, log_off)
-    for part in ("critic", "actor"):
-        assert all(torch.equal(ck_on[part][k], ck_off[part][k]) for k in ck_on[part])
-    assert all(torch.equal(a, b) for k in ("exp_avg", "exp_avg_sq")
-               for a, b in zip((s[k] for s in ck_on["opt_v"]["state"].values()), (s[k] for s in ck_off["opt_v"]["state"].values())))
+        path = ppo.train(EnvConfig(motion="walk", init_noise=0.05, nthread=2, episode_seconds=0.3),
+                         tiny_cfg(samples=4 * 8 * 16, overlap_critic=mode), out, cnp=cnp, progress=False)  # fmt: skip
+        runs[mode] = (P.load(path).theta, written, ppo.load_log(out / "log.csv"))
+    (th_on, cks_on, log_on), (th_off, cks_off, log_off) = runs["on"], runs["off"]
+    assert np.array_equal(th_on, th_off) and _same_rows(log_on, log_off) and len(log_on) == 4
     assert all(r["loss_v"] > 0 for r in log_on)
+    assert len(cks_on) == len(cks_off) == 4
+
+    def same(a, b):  # nested dicts, lists, tensors and arrays alike
+        if isinstance(a, dict):
+            return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+        if isinstance(a, (list, tuple)):
+            return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+        if isinstance(a, torch.Tensor):
+            return torch.equal(a, b)
+        if isinstance(a, np.ndarray):
+            return np.array_equal(a, b)
+        return a == b
+
+    for ck_on, ck_off in zip(cks_on, cks_off):
+        for part in ("actor", "critic", "opt_pi", "opt_v", "env", "gen_state", "ep_len", "env_rng_seed", "gen_seed"):
+            assert same(ck_on[part], ck_off[part]), part
+        st_on, st_off = ppo._load_state(ck_on["state"]), ppo._load_state(ck_off["state"])
+        untimed = [[{k: v for k, v in r.items() if k not in ("wall_s", "samples_per_s")} for r in st.log] for st in (st_on, st_off)]
+        assert st_on.iteration == st_off.iteration and untimed[0] == untimed[1]
     with pytest.raises(ValueError, match="overlap_critic"):
         ppo.train(EnvConfig(motion="walk"), tiny_cfg(overlap_critic="yes"), tmp_path / "bad", progress=False)
+
+
+@pytest.mark.parametrize("mode", ["on", "off"])
+def test_the_values_of_truncated_episodes_are_bootstrapped(tmp_path, monkeypatch, mode):
+    """Episodes cut by the time limit add gamma V(last observation) to their last reward (the
+    values computed after the rollout): with a critic whose value is 10 everywhere, exactly the
+    steps that end an episode carry 0.95 * 10 more than a reward (in [0, 1]) can be."""
+    seen = []
+    gae = ppo.gae
+
+    def spy(rew, value, next_value, done, gamma, lam):
+        seen.append((rew.copy(), value.copy(), next_value.copy(), done.copy()))
+        return gae(rew, value, next_value, done, gamma, lam)
+
+    class Ten(ppo.Critic):  # the rollout's values; its training steps use self.v, unchanged
+        def forward(self, obs):
+            return super().forward(obs) * 0.0 + 10.0
+
+    monkeypatch.setattr(ppo, "gae", spy)
+    monkeypatch.setattr(ppo, "Critic", Ten)
+    ppo.train(EnvConfig(motion="walk", episode_seconds=0.2, nthread=2), tiny_cfg(samples=8 * 16, overlap_critic=mode),
+              tmp_path / "run", cnp="base/walk", progress=False)  # fmt: skip
+    ((rew, value, next_value, done),) = seen
+    assert rew.shape == (16, 8) and np.all(value == 10.0) and np.all(next_value == 10.0)
+    boot = rew > 5.0
+    assert boot.sum() >= 16 and np.array_equal(boot, done == 1)  # 0.2 s = 6 steps: each character ends twice or more
+    assert np.allclose(rew[boot] - 9.5, np.clip(rew[boot] - 9.5, 0, 1))
 
 
 def test_a_kill_after_the_checkpoint_leaves_no_file_behind_it(tmp_path):

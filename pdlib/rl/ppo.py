@@ -19,9 +19,10 @@ Key equations::
 
 Pseudocode: for each iteration: roll out ``horizon`` steps of ``num_envs`` characters; compute
 GAE; for ``epochs`` passes over shuffled minibatches: step the actor on L_clip + CNP and the
-critic on the value error (the critic's steps on a second thread beside the actor's when the
-job has a core to spare: ``PPOConfig.overlap_critic``); log; checkpoint (atomic) so a killed run
-resumes where it stopped.
+critic on the value error (when the job has a core to spare, ``PPOConfig.overlap_critic``, the
+critic's steps run on a second thread beside the actor's and on into the next rollout, whose
+values are computed once the steps are done); log; checkpoint (atomic) so a killed run resumes
+where it stopped.
 """
 
 from __future__ import annotations
@@ -127,11 +128,14 @@ class PPOConfig:
     checkpoint_every: int = 1
     """iterations between checkpoints (1: a kill loses no finished iteration)"""
     overlap_critic: str = "auto"
-    """run the critic's minibatch steps on a second thread beside the actor's ("on", "off";
-    "auto": on when the rollout pool has two or more threads, i.e. the job has a core to spare
-    in the update, where MuJoCo is idle). The two networks share nothing but the batch and its
-    shuffled order, so the policy, the critic and the log are the same bit for bit either way
-    (a test checks); only the wall time differs"""
+    """run the critic's minibatch steps on a second thread beside the actor's and on into the
+    next rollout, where they fill the moments a core waits for the serial part of a step
+    ("on", "off"; "auto": on when the rollout pool has two or more threads, i.e. the job has a
+    core to spare). The rollout no longer needs the critic: its values are computed after it,
+    once the steps are done, with the same calls as before, and the iteration's checkpoint is
+    written then. The two networks share nothing but the batch and its shuffled order, so the
+    policy, the critic, the log and the checkpoint are the same bit for bit either way (a test
+    checks); only the wall time differs"""
 
     @property
     def batch(self) -> int:
@@ -243,9 +247,12 @@ class Critic(nn.Module):
 
 class _CriticSteps(threading.Thread):
     """The critic's Adam steps over one iteration's minibatches (``mbs``, index tensors): on
-    its own thread beside the actor's steps (:meth:`start`, then :meth:`join`, which raises
-    again what the thread raised) or inline (:meth:`steps`). torch releases the GIL in its
-    kernels, so the two overlap on two cores."""
+    its own thread beside the actor's steps and the next rollout (:meth:`start`, then
+    :meth:`join`, which raises again what the thread raised) or inline (:meth:`steps`). torch
+    releases the GIL in its kernels, so the two overlap on two cores; beside the rollout the
+    thread fills the moments where MuJoCo's threads leave a core idle (the serial part of a step).
+    It runs at the process's own priority: at the lowest (nice 19) it was within noise of it
+    (1.02-1.03x, session 24) and starved beside other busy processes."""
 
     def __init__(self, critic, opt, v_in, ret, mbs, max_grad_norm, losses: list):
         super().__init__(name="pdlib-critic", daemon=True)
@@ -461,13 +468,40 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         log_writer.write(st.log)
         _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
     overlap = cfg.overlap_critic == "on" or (cfg.overlap_critic == "auto" and env.cfg.nthread >= 2)
+    pending, due = None, None  # the critic's steps still running beside the rollout, the checkpoint waiting for them
+
+    def finish(job: _CriticSteps | None, d: dict | None) -> tuple[None, None]:
+        """The end of the last iteration: wait for its critic steps (``job``, if they ran beside
+        the rollout), complete its log row, and write what ``d`` says is due."""
+        t0 = time.perf_counter()
+        if job is not None:
+            job.join()
+            st.log[-1]["loss_v"] = round(float(np.mean(job.losses)), 6)
+        t1 = time.perf_counter()
+        tm["critic_update"] += t1 - t0
+        if d is not None and "env" in d:
+            # The checkpoint first: it holds the log too, so a kill between the writes leaves log.csv
+            # one row behind (or with a torn last row: rewritten on resume), never ahead of what resumes
+            _atomic_torch_save(dict(actor=actor.state_dict(), critic=critic.state_dict(), opt_pi=opt_pi.state_dict(),
+                                    opt_v=opt_v.state_dict(), state=_state_dict(st), theta_cnp=theta_cnp,
+                                    amp=amp.state_dict() if amp is not None else None, run_config=run_config,
+                                    env_rng_seed=d["env_rng_seed"], gen_seed=d["gen_seed"],
+                                    env=d["env"], gen_state=d["gen_state"], ep_len=d["ep_len"]), ckpt_path)  # fmt: skip
+            log_writer.write(st.log)
+            _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta, last=d["last"])
+        if d is not None and d["snapshot"]:  # each time the wall clock passed a multiple of the interval
+            (out / "snapshots").mkdir(exist_ok=True)  # (whatever files a copied or resumed run folder holds)
+            _save_policy(out / "snapshots" / f"{name}_{int(st.wall_s):05d}s.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
+        tm["log_checkpoint"] += time.perf_counter() - t1
+        return None, None
+
     tm = dict.fromkeys(PHASES, 0.0)
     t_loop, samples0 = time.perf_counter(), st.samples
     t_start = time.perf_counter() - st.wall_s
     cpu_start = time.process_time() - st.cpu_s
     while st.samples < cfg.samples and st.wall_s < cfg.max_wall_s:
         t_iter = time.perf_counter()
-        finished_len, n_diverged = [], 0
+        finished_len, n_diverged, boots = [], 0, []
         # ---- rollout ------------------------------------------------------------------------------
         for t in range(T):
             t0 = time.perf_counter()
@@ -476,7 +510,6 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                 mu = actor(o)
                 a = mu + cfg.action_std * torch.randn(mu.shape, generator=gen)
                 logp = gaussian_log_prob(a, mu, cfg.action_std).sum(-1)  # Normal(mu, std).log_prob(a)
-                v = critic(o)
             t1 = time.perf_counter()
             tm["policy_forward"] += t1 - t0
             a_np = a.numpy()
@@ -489,17 +522,27 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                 ids = info["final_ids"]
                 buf_next[t, ids] = info["final_obs"]
                 tr = trunc[ids]
-                if tr.any():  # truncated: bootstrap from the value of the last observation
-                    with torch.no_grad():
-                        buf_boot[t, ids[tr]] = cfg.gamma * critic(torch.as_tensor(info["final_obs"][tr])).numpy()
+                if tr.any():  # truncated: bootstrap from the value of the last observation (below)
+                    boots.append((t, ids[tr], info["final_obs"][tr]))
             done = term | trunc
-            buf_obs[t], buf_act[t], buf_logp[t], buf_val[t] = obs, a_np, logp.numpy(), v.numpy()
+            buf_obs[t], buf_act[t], buf_logp[t] = obs, a_np, logp.numpy()
             buf_rew[t], buf_done[t], buf_term[t] = rew, done, term
             ep_len += 1
             ended = np.flatnonzero(done)
             finished_len.extend(ep_len[ended].tolist())
             ep_len[ended] = 0.0
             obs = nobs
+        if pending is not None:  # the last iteration's critic steps, beside this rollout; then its files
+            pending, due = finish(pending, due)
+        # the rollout's values, with the critic it would have used during it: one call per
+        # step, of the same rows as a call inside the loop, so the same numbers bit for bit
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            for t in range(T):
+                buf_val[t] = critic(torch.as_tensor(buf_obs[t])).numpy()
+            for t, ids, final_obs in boots:
+                buf_boot[t, ids] = cfg.gamma * critic(torch.as_tensor(final_obs)).numpy()
+        tm["policy_forward"] += time.perf_counter() - t0
         amp_stats = {}
         if amp is not None:  # Eq. (AMP): the discriminator's reward for each transition
             flat_s, flat_n = buf_obs.reshape(T * N, -1), buf_next.reshape(T * N, -1)
@@ -569,7 +612,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         t1 = time.perf_counter()
         tm["actor_update"] += t1 - t0
         if overlap:
-            critic_job.join()  # the wait for what is left of it
+            pending = critic_job  # joined after the next rollout, or below if this iteration is the last
         else:
             critic_job.steps()
         tm["critic_update"] += time.perf_counter() - t1
@@ -587,7 +630,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             episode_len=round(float(np.mean(finished_len)), 2) if finished_len else "",
             episodes=len(finished_len), diverged=n_diverged, cnp_dist=round(cnp_dist, 5),
             lr_actor=opt_pi.param_groups[0]["lr"],
-            **{k: round(float(np.mean(v)), 6) for k, v in stats.items()},
+            **{k: round(float(np.mean(v)), 6) for k, v in stats.items() if k != "loss_v" or pending is None},
             **{k: round(v, 5) for k, v in amp_stats.items()},
         )  # fmt: skip
         st.log.append(row)
@@ -595,28 +638,19 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             bar.update(T * N)
             bar.set_postfix(rew=row["mean_reward"], ep_len=row["episode_len"], refresh=False)
         ends = st.samples >= cfg.samples or st.wall_s >= cfg.max_wall_s  # this iteration is the run's last
+        # What the files need of the environment and the generators is taken now, before the next
+        # rollout moves them; the networks, optimizers and log do not change before the next
+        # update, so the files wait for the critic's steps where those still run.
+        # The two seeds are what an older checkpoint resumed from; they are still drawn (and
+        # kept), so that a run that is never interrupted gives the same policy as before.
+        due = dict(last=ends, snapshot=cfg.snapshot_every_s > 0
+                   and st.wall_s // cfg.snapshot_every_s > wall_before // cfg.snapshot_every_s)  # fmt: skip
         if st.iteration % cfg.checkpoint_every == 0 or ends:
-            # the two seeds are what an older checkpoint resumed from; they are still drawn (and
-            # kept), so that a run that is never interrupted gives the same policy as before.
-            # The checkpoint first: it holds the log too, so a kill between the two writes leaves
-            # log.csv one row behind (or with a torn last row: rewritten on resume), never ahead
-            # of what resumes
-            env_rng_seed = int(env.rng.integers(2**62))
-            gen_seed = int(torch.randint(2**62, (1,), generator=gen))
-            _atomic_torch_save(dict(actor=actor.state_dict(), critic=critic.state_dict(), opt_pi=opt_pi.state_dict(),
-                                    opt_v=opt_v.state_dict(), state=_state_dict(st), theta_cnp=theta_cnp,
-                                    amp=amp.state_dict() if amp is not None else None, run_config=run_config,
-                                    env_rng_seed=env_rng_seed, gen_seed=gen_seed,
-                                    env=env.state_dict(), gen_state=gen.get_state(), ep_len=ep_len.copy()), ckpt_path)  # fmt: skip
-            log_writer.write(st.log)
-            _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta,
-                         last=ends)
-        # a snapshot each time the wall clock passes a multiple of the interval (whatever files a
-        # copied or resumed run folder already holds)
-        if cfg.snapshot_every_s > 0 and st.wall_s // cfg.snapshot_every_s > wall_before // cfg.snapshot_every_s:
-            (out / "snapshots").mkdir(exist_ok=True)
-            _save_policy(out / "snapshots" / f"{name}_{int(st.wall_s):05d}s.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
+            due.update(env_rng_seed=int(env.rng.integers(2**62)), gen_seed=int(torch.randint(2**62, (1,), generator=gen)),
+                       env=env.state_dict(), gen_state=gen.get_state(), ep_len=ep_len.copy())  # fmt: skip
         tm["log_checkpoint"] += time.perf_counter() - t_log
+        if pending is None or ends:
+            pending, due = finish(pending, due)
     if bar is not None:
         bar.close()
     if timing is not None:
