@@ -126,7 +126,8 @@ class PPOConfig:
     """if > 0: also keep ``snapshots/<name>_<wall seconds>s.policy`` this often (for curves of
     quality against wall time); 0 = none"""
     checkpoint_every: int = 1
-    """iterations between checkpoints (1: a kill loses no finished iteration)"""
+    """iterations between checkpoints (1: a kill loses no finished iteration but, with
+    ``overlap_critic``, the last one, whose files wait for its critic steps)"""
     overlap_critic: str = "auto"
     """run the critic's minibatch steps on a second thread beside the actor's and on into the
     next rollout, where they fill the moments a core waits for the serial part of a step
