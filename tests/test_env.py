@@ -420,3 +420,67 @@ def test_mujoco_warnings_are_counted_and_shown_once(capfd):
     assert "WARNING: Nan" not in err.out  # MuJoCo's own one-line-per-step print is gone
     assert err.err.count("MuJoCo warning:") <= len(after)  # each kind at most once
     assert mjwarn.kind("Nan at DOF 3. Time = 0.1933.") == "Nan at DOF #. Time = #."
+
+
+def test_reset_at_given_start_frames(walk_env):
+    """``reset(starts=...)`` puts each character at its own frame of the reference (the same
+    state a random draw of that frame gives) and refuses frames outside the start range."""
+    n = walk_env.reference_of(0).num_starts
+    starts = np.array([0, 3, 7, n - 1, 5, 5, 1, 2])
+    walk_env.reset(starts=starts)
+    assert (walk_env.start_idx == starts).all() and (walk_env.t_idx == 0).all()
+    qpos, _ = walk_env.sim_state()
+    ref = walk_env._ref("qpos", starts)
+    assert np.allclose(qpos[:, :7], ref[:, :7])  # root: exactly the reference (the joints are wound near the mean pose)
+    obs_given = walk_env._observe(walk_env._last_sens)
+    walk_env.reset(seed=4)
+    drawn = walk_env.start_idx.copy()
+    obs_drawn = walk_env.reset(starts=drawn)
+    walk_env.reset(seed=4)
+    assert np.array_equal(walk_env._observe(walk_env._last_sens), obs_drawn)
+    assert obs_given.shape == obs_drawn.shape
+    for bad in (np.full(8, n), np.full(8, -1), np.zeros(7, int), np.zeros(8)):
+        with pytest.raises(ValueError, match="starts must be 8 integer frames"):
+            walk_env.reset(starts=bad)
+
+
+def test_failure_weighted_starts_draw_the_frames_that_fall():
+    """``start_sampling="failures"``: half the draws uniform, half in proportion to each start
+    frame's running mean of falls; the means follow the episodes that end, and a checkpoint of
+    the environment carries them (the same draws after a round trip)."""
+    env = ImitationEnv(EnvConfig(motion="walk", num_envs=4, nthread=1, start_sampling="failures", seed=1))
+    n = env.reference_of(0).num_starts
+    assert np.allclose(env._start_probs(0), 1.0 / n)  # nothing has fallen yet: uniform
+    env.reset(seed=3, starts=np.array([5, 5, 9, 2]))
+    env._record_starts(np.array([0, 1, 2]), np.array([True, True, False, False]))
+    fails = env._start_fails[0, :n]
+    assert fails[5] == pytest.approx(env._FAIL_RATE * (2 - env._FAIL_RATE)) and fails[9] == 0.0 and fails.sum() == fails[5]
+    p = env._start_probs(0)
+    assert p.sum() == pytest.approx(1.0) and p[5] == pytest.approx(0.5 / n + 0.5) and p[9] == pytest.approx(0.5 / n)
+    saved = env.state_dict()
+    draws = []
+    for _ in range(200):
+        env._reset_envs(np.arange(4))
+        draws += env.start_idx.tolist()
+    assert 0.4 < np.mean(np.array(draws) == 5) < 0.65  # about 0.5 + 0.5 / n of the draws
+    again = ImitationEnv(EnvConfig(motion="walk", num_envs=4, nthread=1, start_sampling="failures"))
+    again.load_state_dict(saved)
+    assert np.array_equal(again._start_fails, env._start_fails)
+    again._reset_envs(np.arange(4))
+    env.load_state_dict(saved)
+    env._reset_envs(np.arange(4))
+    assert np.array_equal(again.start_idx, env.start_idx)
+    uniform = ImitationEnv(EnvConfig(motion="walk", num_envs=4, nthread=1))
+    uniform.load_state_dict({k: v for k, v in saved.items() if k != "_start_fails"})  # an older checkpoint
+    assert not uniform._start_fails.any()
+    with pytest.raises(ValueError, match="start_sampling must be"):
+        ImitationEnv(EnvConfig(motion="walk", num_envs=1, nthread=1, start_sampling="hard"))
+
+
+def test_failure_weighted_starts_learn_from_falling_episodes():
+    env = ImitationEnv(EnvConfig(motion="walk", num_envs=16, nthread=1, start_sampling="failures"))
+    env.reset(seed=0)
+    for _ in range(60):  # zero targets while walking: every character falls, again and again
+        env.step(np.zeros((16, 28)))
+    n = env.reference_of(0).num_starts
+    assert env._start_fails[0, :n].sum() > 0 and env._start_fails[0, n:].sum() == 0

@@ -136,16 +136,17 @@ def test_two_iteration_smoke(tmp_path):
     assert made["numpy"] == np.__version__ and made["code"].startswith("pdlib ")
     # fine-tune from it as CNP: the actor starts at theta_cnp, the CNP term is active
     walk_cfg = EnvConfig(motion="walk", fall_height=0.25, max_root_drift=0.75, max_pose_error=0.4,
-                         max_trunk_drop=0.4)  # training-only terminations
+                         max_trunk_drop=0.4, start_sampling="failures")  # training-only terminations and starts
     path2 = ppo.train(walk_cfg, tiny_cfg(), tmp_path / "walk", cnp=path, progress=False)
     pol2 = P.load(path2)
     assert pol2.meta["cnp"] == "tpose" and pol2.meta["cnp_lambda"] == 0.02
     assert pol2.meta["fall_height"] == 0.25 and pol2.meta["max_root_drift"] == 0.75 and pol2.meta["max_pose_error"] == 0.4
-    assert pol2.meta["max_trunk_drop"] == 0.4
+    assert pol2.meta["max_trunk_drop"] == 0.4 and pol2.meta["start_sampling"] == "failures"
     from pdlib.evaluation.evaluate import env_config_for
 
     ev = env_config_for(pol2)  # evaluation keeps one definition of a fall for every policy
     assert ev.fall_height == 0.5 and ev.max_root_drift is None and ev.max_pose_error is None and ev.max_trunk_drop is None
+    assert ev.start_sampling == "uniform"
     log2 = ppo.load_log(tmp_path / "walk" / "log.csv")
     # the anchor is the CNP with its output bias re-centred on the walk (another motion), so
     # theta's distance to the anchor is at least that of the other 33,952 numbers
@@ -429,3 +430,15 @@ def test_a_staged_recipe_runs_its_stages_in_one_run_folder(tmp_path, capsys):
     assert cli.main(["train", "--recipe", str(tmp_path / "r.toml"), "--out", str(tmp_path / "run"), "--no-progress"]) == 0
     log = ppo.load_log(tmp_path / "run" / "log.csv")
     assert [r["lr_actor"] for r in log] == [1e-4, 1e-4, 3e-5, 3e-5] and log[-1]["samples"] == 1024
+
+
+def test_lr_anneal_decays_every_step_size_linearly_to_zero(tmp_path):
+    """``lr_anneal``: iteration i of I runs at (1 - i / I) of each configured step size, the
+    actor's two groups and the critic's (whose steps may run beside the next rollout)."""
+    out = tmp_path / "anneal"
+    ppo.train(EnvConfig(motion="tpose", nthread=2), tiny_cfg(samples=4 * 8 * 16, lr_anneal=True, overlap_critic="on"),
+              out, progress=False)  # fmt: skip
+    assert [r["lr_actor"] for r in ppo.load_log(out / "log.csv")] == pytest.approx([1e-4, 0.75e-4, 0.5e-4, 0.25e-4])
+    ck = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert [g["lr"] for g in ck["opt_pi"]["param_groups"]] == pytest.approx([0.25e-4, 0.25e-3])
+    assert ck["opt_v"]["param_groups"][0]["lr"] == pytest.approx(0.25e-3)

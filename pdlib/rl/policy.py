@@ -328,6 +328,7 @@ META_SCHEMA: dict = {
     "substeps": (False, lambda v: None if _is_int(v) and 1 <= v <= 40 else "an integer in [1, 40]"),
     "fall_height": (False, _pos_num), "max_root_drift": (False, _opt_pos_num),
     "max_pose_error": (False, _opt_pos_num), "max_trunk_drop": (False, _opt_pos_num),
+    "start_sampling": (False, _one_of("uniform", "failures")),
     "cnp": (False, _opt_str), "cnp_lambda": (False, _nonneg_num), "seed": (False, _nonneg_int),
     "samples": (False, _nonneg_int), "iterations": (False, _nonneg_int), "wall_s": (False, _nonneg_num),
     "cpu_s": (False, _nonneg_num), "resumes": (False, _resumes),

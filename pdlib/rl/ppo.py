@@ -112,6 +112,11 @@ class PPOConfig:
     2 torch threads beside a busy core were 15x slower per update on the 2-core machine)"""
     seed: int = 0
     """seed of weights (without CNP), start frames and action noise"""
+    lr_anneal: bool = False
+    """decay every step size (the actor's groups and the critic's) linearly from its value to 0
+    over the ``samples`` budget, as CleanRL's ``anneal_lr`` (per iteration, from the samples done,
+    so a resume continues the same schedule); False = constant. Measured on walk fine-tuned to D
+    over 3M samples: 23.4 % falls against 12.1 % at a constant step (docs/training-notes.md)"""
     kl_target: float | None = None
     """adaptive actor step size (as rl_games, which ASE/AMP use): divided by 1.5 when the
     approximate KL of a minibatch exceeds 2x this, multiplied by 1.5 (up to ``lr_actor``) below
@@ -503,6 +508,10 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
     while st.samples < cfg.samples and st.wall_s < cfg.max_wall_s:
         t_iter = time.perf_counter()
         finished_len, n_diverged, boots = [], 0, []
+        if cfg.lr_anneal:
+            frac = 1.0 - st.samples / cfg.samples
+            opt_pi.param_groups[0]["lr"] = frac * cfg.lr_actor
+            opt_pi.param_groups[1]["lr"] = frac * cfg.lr_actor * cfg.bias_lr_mult
         # ---- rollout ------------------------------------------------------------------------------
         for t in range(T):
             t0 = time.perf_counter()
@@ -578,6 +587,8 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             rng.shuffle(idx)
             order.append(idx)
         mbs = [torch.as_tensor(idx[s : s + cfg.minibatch]) for idx in order for s in range(0, T * N, cfg.minibatch)]
+        if cfg.lr_anneal:  # here, not above: the last iteration's critic steps may run until the join
+            opt_v.param_groups[0]["lr"] = frac * cfg.lr_critic
         critic_job = _CriticSteps(critic, opt_v, v_in, b_ret, mbs, cfg.max_grad_norm, stats["loss_v"])
         if overlap:
             critic_job.start()

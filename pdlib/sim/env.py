@@ -127,6 +127,13 @@ class EnvConfig:
     init_noise: float = 0.0
     """std of Gaussian noise added to the start pose's hinge angles (radians) and, times 10,
     to its joint velocities (rad/s); evaluation uses it so seeded rollouts differ"""
+    start_sampling: str = "uniform"
+    """how a training episode's start frame is drawn: ``"uniform"`` (reference state
+    initialisation, DeepMimic) or ``"failures"``: half uniform, half in proportion to a running
+    mean of how often an episode from each frame fell (the last ~20 episodes per frame; a
+    curriculum on the hard starts, as the hard-negative mining of motions in PHC). Measured on
+    walk fine-tuned to D: at its 9-13 % plateau of falls sooner (12.9 % at 2.6M samples against
+    ~20 %), not below it (docs/training-notes.md, session 25)"""
     nthread: int = field(default_factory=lambda: os.cpu_count() or 1)
     """threads of the rollout pool (default: every core)"""
     seed: int = 0
@@ -137,7 +144,8 @@ class EnvConfig:
         return OBS_DIM_PHASE if self.reward == "tracking" else OBS_DIM
 
     # the round trip with policy metadata: what a policy file records of its environment -------
-    TRAINING_ONLY = ("pose_reward", "fall_height", "max_root_drift", "max_pose_error", "max_trunk_drop")
+    TRAINING_ONLY = ("pose_reward", "fall_height", "max_root_drift", "max_pose_error", "max_trunk_drop",
+                     "start_sampling")
 
     def to_meta(self) -> dict:
         """What a policy file records of the environment it was trained in (its first body and
@@ -146,7 +154,9 @@ class EnvConfig:
         meta = dict(motion=self.motion, morphology=dataclasses.asdict(C.get_morphology(first(self.morph))),
                     terrain=Terrain.parse(first(self.terrain)).to_dict(), reward=self.reward, substeps=self.substeps,
                     heading=self.heading or DEFAULT_HEADING)  # fmt: skip
-        meta.update({k: getattr(self, k) for k in self.TRAINING_ONLY})
+        # start_sampling only when not the default: files from before it (uniform starts) read the same
+        meta.update({k: getattr(self, k) for k in self.TRAINING_ONLY
+                     if k != "start_sampling" or self.start_sampling != "uniform"})  # fmt: skip
         return meta
 
     @classmethod
@@ -389,6 +399,8 @@ class ImitationEnv:
             v = getattr(cfg, name)
             if v is not None and not v > 0:
                 raise ValueError(f"{name} must be > 0 metres or None (off), got {v}")
+        if cfg.start_sampling not in ("uniform", "failures"):
+            raise ValueError(f"start_sampling must be 'uniform' or 'failures', got {cfg.start_sampling!r}")
         if cfg.heading is None:
             cfg = dataclasses.replace(cfg, heading=DEFAULT_HEADING)
         if cfg.heading not in HEADINGS:
@@ -449,6 +461,9 @@ class ImitationEnv:
         self._terrain_of_env = np.array([distinct.index(t) for t in self.terrains])
         self._mean_pose = {m: mean_pose(r.qpos[:, 7:]) for m, r in self._refs.items()}
         self._same_ref = len(self._refs) == 1
+        # start_sampling="failures": per reference, a running mean of the falls from each start frame
+        self._ref_key = [list(self._refs).index(m) for m in self.morphs]
+        self._start_fails = np.zeros((len(self._refs), max(r.num_starts for r in self._refs.values())))
         self.rng = np.random.default_rng(cfg.seed)
         self.start_idx = np.zeros(N, dtype=np.int64)
         self.t_idx = np.zeros(N, dtype=np.int64)  # steps since episode start
@@ -509,12 +524,15 @@ class ImitationEnv:
                 g[sel] = t.height_at(x[sel], y[sel])
         return g
 
-    def _reset_envs(self, ids: np.ndarray):
+    def _reset_envs(self, ids: np.ndarray, starts: np.ndarray | None = None):
         import mujoco
 
         if len(ids) == 0:
             return
-        starts = np.array([self.rng.integers(self._ref_of_env[e].num_starts) for e in ids])
+        if starts is None and self.cfg.start_sampling == "failures":
+            starts = np.array([self.rng.choice(self._ref_of_env[e].num_starts, p=self._start_probs(e)) for e in ids])
+        elif starts is None:
+            starts = np.array([self.rng.integers(self._ref_of_env[e].num_starts) for e in ids])
         self.start_idx[ids], self.t_idx[ids] = starts, 0
         qpos = np.stack([self._ref_of_env[e].qpos[s] for e, s in zip(ids, starts)])
         qvel = np.stack([self._ref_of_env[e].qvel[s] for e, s in zip(ids, starts)])
@@ -541,7 +559,19 @@ class ImitationEnv:
             mujoco.mj_forward(m, d)
             self._last_sens[e] = d.sensordata
 
-    _STATE_ARRAYS = ("_state", "t_idx", "start_idx", "origin", "_last_sens")
+    _STATE_ARRAYS = ("_state", "t_idx", "start_idx", "origin", "_last_sens", "_start_fails")
+    _FAIL_RATE = 0.05  # weight of an episode's outcome in its start frame's running mean (~20 episodes)
+
+    def _start_probs(self, e: int) -> np.ndarray:
+        n = self._ref_of_env[e].num_starts
+        f = self._start_fails[self._ref_key[e], :n]
+        return np.full(n, 1.0 / n) if not f.sum() > 0 else 0.5 / n + 0.5 * f / f.sum()
+
+    def _record_starts(self, ids: np.ndarray, fell: np.ndarray) -> None:
+        """Fold the outcome of the episodes of ``ids`` (that just ended) into their start frames' means."""
+        for e in ids:
+            row, s = self._ref_key[e], self.start_idx[e]
+            self._start_fails[row, s] += self._FAIL_RATE * (float(fell[e]) - self._start_fails[row, s])
 
     def state_dict(self) -> dict:
         """Everything the next :meth:`step` depends on besides the actions: the physics state of
@@ -555,6 +585,9 @@ class ImitationEnv:
     def load_state_dict(self, d: dict) -> np.ndarray:
         """Restore :meth:`state_dict`; returns the current observation (as :meth:`reset` does)."""
         for k in self._STATE_ARRAYS:
+            if k == "_start_fails" and k not in d:  # a checkpoint from before start_sampling (uniform starts)
+                self._start_fails[...] = 0.0
+                continue
             cur, new = getattr(self, k), np.asarray(d[k])
             if new.shape != cur.shape:
                 raise ValueError(f"environment state {k!r} has shape {new.shape}, this environment {cur.shape}: "
@@ -564,10 +597,20 @@ class ImitationEnv:
         self.rng.bit_generator.state = d["rng"]
         return self._observe(self._last_sens)
 
-    def reset(self, seed: int | None = None) -> np.ndarray:
+    def reset(self, seed: int | None = None, starts=None) -> np.ndarray:
+        """Every character back to the reference at a start frame: drawn at random (seeded by
+        ``seed``), or ``starts`` (N,), one frame per character, each below its reference's
+        ``num_starts``. Returns the observations."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
-        self._reset_envs(np.arange(self.num_envs))
+        if starts is not None:
+            starts = np.asarray(starts)
+            limit = np.array([self._ref_of_env[e].num_starts for e in range(self.num_envs)])
+            bad = starts.shape != (self.num_envs,) or starts.dtype.kind not in "iu"
+            if bad or (starts < 0).any() or (starts >= limit).any():
+                raise ValueError(f"starts must be {self.num_envs} integer frames in [0, num_starts) (num_starts "
+                                 f"{sorted(set(limit.tolist()))}), got {starts!r}")  # fmt: skip
+        self._reset_envs(np.arange(self.num_envs), starts)
         return self._observe(self._last_sens)
 
     def sense(self) -> np.ndarray:
@@ -736,6 +779,8 @@ class ImitationEnv:
             info["final_obs"] = obs[ids].copy()
             info["final_ids"] = ids
             info["episode_steps"] = self.t_idx[ids].copy()
+            if self.cfg.start_sampling == "failures":
+                self._record_starts(ids, fell)
             self._reset_envs(ids)
             obs[ids] = self._observe(self._last_sens, ids=ids)
         return obs, rew.astype(np.float32), fell, truncated, info
