@@ -147,3 +147,23 @@ def test_the_rollout_loop_counts_character_steps_and_records_states():
     assert r["character_steps"] == 3 * 15 and r["states"].shape[:2] == (15, 3) and r["actions"].shape == (15, 3, 28)
     # the start and the 14 steps before the last, which ends the episode at the time limit
     assert 0 < r["loop_s"] <= r["wall_s"] and all(len(q) == 15 for q in r["sim_qpos"])
+
+
+def test_start_frames_agree_with_noise_free_rollouts_from_random_starts():
+    """tools/start_frames.py (one noise-free rollout per start frame, through reset(starts=...))
+    gives each frame the outcome that seeded rollouts starting there have."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import start_frames
+
+    pol = P.load(P.resolve("base/walk_D"))
+    fr = start_frames.start_frames(pol, seconds=2.5)
+    falls = ~np.isnan(fr["fell_at_s"])
+    assert fr["num_starts"] == 37 and 0 < falls.sum() < 37  # frames before a heel strike fall on D
+    res = evaluate.rollouts(pol, n=48, seconds=2.5, seed=3, init_noise=0.0)
+    frame = np.array([int(np.argmin(np.abs(fr["phase"] - p))) for p in res["start_phase"]])
+    assert np.array_equal(res["fell"], falls[frame]) and res["fell"].any()
+    lived = res["seconds"][res["fell"]]
+    assert np.allclose(lived, fr["fell_at_s"][frame[res["fell"]]], atol=1 / 30 + 1e-9)
