@@ -39,6 +39,8 @@ VARIANTS = {  # name: (EnvConfig changes, PPOConfig changes)
     "anneal": ({}, dict(lr_anneal=True)),
     "noise": (dict(init_noise=0.02), {}),  # the evaluation's start noise, in training too
     "lr2e-4": ({}, dict(lr_actor=2e-4)),
+    "lr5e-5": ({}, dict(lr_actor=5e-5)),
+    "envs256": ({}, dict(num_envs=256)),  # twice the batch per iteration, the same minibatch
     "failures": (dict(start_sampling="failures"), {}),
 }
 

@@ -132,7 +132,7 @@ class EnvConfig:
     initialisation, DeepMimic) or ``"failures"``: half uniform, half in proportion to a running
     mean of how often an episode from each frame fell (the last ~20 episodes per frame; a
     curriculum on the hard starts, as the hard-negative mining of motions in PHC). Measured on
-    walk fine-tuned to D: at its 9-13 % plateau of falls sooner (12.9 % at 2.6M samples against
+    walk fine-tuned to D: at its 9-18 % plateau of falls sooner (12.9 % at 2.6M samples against
     20.7 %), not below it (docs/training-notes.md, session 25)"""
     nthread: int = field(default_factory=lambda: os.cpu_count() or 1)
     """threads of the rollout pool (default: every core)"""
