@@ -249,7 +249,10 @@ T-pose), so for those runs the final log value differs from the distance to the 
 the walk_morph runs (CNP: the walk itself) the two agree. In the motion set's 8M-sample runs
 the distance grows almost as the square root of the samples, a random walk the pull has barely
 slowed (`python tools/cnp_pull.py motions`: `2 lambda lr T` = 0.31 at lambda 0.02, where a few
-units would hold the spread at the pull's equilibrium); arm (d), lambda 0.2, is the test.
+units would hold the spread at the pull's equilibrium). Arm (d), lambda 0.2, is the test: its
+runs end about 0.7 of the motion set's distance from the CNP, and their distance grows by 1.42
+from half the run to its end where a random walk's grows by 2 (`python tools/cnp_pull.py
+motions_pull`).
 """)
 code(r"""
 (path,) = reproduce.make("cnp_distance", PROFILE)
@@ -282,6 +285,10 @@ md(r"""
   motion), so the gain over it measures what the shared start does. Arm (b) (the T-pose start
   without the pull) separates the start from the pull: its motions cluster as tightly as the motion
   set's on the same motions and seeds (Section 5 prints both), so at lambda 0.02 the start does it.
+* Arm (d), ten times the pull, shrinks every distance and raises the share of the variance that
+  the motions' means hold (Section 5), so in all of weight space its clusters are a little tighter;
+  in 2-D its walks and fast walks merge, and most of them no longer imitate their clip (their
+  manifest's DTW). A pull strong enough to act within a run is not the way to the paper's 80 %.
 * The preview (the quick profile) shows something the paper does not: walks on five bodies
   from one CNP do not separate by body in 2-D; the seed matters as much.
 
