@@ -1,3 +1,4 @@
+import dataclasses
 import os
 import pickle
 import signal
@@ -442,3 +443,29 @@ def test_lr_anneal_decays_every_step_size_linearly_to_zero(tmp_path):
     ck = torch.load(out / "checkpoint.pt", weights_only=False)
     assert [g["lr"] for g in ck["opt_pi"]["param_groups"]] == pytest.approx([0.25e-4, 0.25e-3])
     assert ck["opt_v"]["param_groups"][0]["lr"] == pytest.approx(0.25e-3)
+
+
+def test_weight_avg_puts_the_moving_average_in_the_policy_file_and_trains_the_same(tmp_path):
+    """``weight_avg``: the policy file holds avg_k = d avg_{k-1} + (1 - d) theta_k from the first
+    weights (here the CNP's), the raw theta_k of the same run without it; the checkpoint's actor
+    and the log are that run's, and a resumed run carries the average through its checkpoint."""
+    env, it = EnvConfig(motion="walk", init_noise=0.05, nthread=2), 8 * 16
+    raw = []
+    for n in (1, 2, 3):  # the raw weights after each iteration (a resumed run is the same run)
+        ppo.train(env, tiny_cfg(samples=n * it, overlap_critic="on"), tmp_path / "raw", cnp="base/walk", progress=False)
+        raw.append(P.load(tmp_path / "raw" / "walk.policy").theta)
+    cfg = tiny_cfg(samples=3 * it, weight_avg=0.5, overlap_critic="on")
+    whole = P.load(ppo.train(env, cfg, tmp_path / "avg", cnp="base/walk", progress=False))
+    avg = P.load(P.resolve("base/walk")).theta.astype(np.float64)
+    for th in raw:
+        avg = 0.5 * avg + 0.5 * th
+    assert np.allclose(whole.theta, avg, atol=1e-6) and not np.allclose(whole.theta, raw[-1], atol=1e-4)
+    assert whole.meta["ppo"]["weight_avg"] == 0.5
+    ck = torch.load(tmp_path / "avg" / "checkpoint.pt", weights_only=False)
+    assert np.array_equal(torch.cat([v.reshape(-1) for v in ck["actor"].values()]).numpy(), raw[-1])
+    assert _same_rows(ppo.load_log(tmp_path / "avg" / "log.csv"), ppo.load_log(tmp_path / "raw" / "log.csv"))
+    for n in (1, 2, 3):
+        ppo.train(env, dataclasses.replace(cfg, samples=n * it), tmp_path / "parts", cnp="base/walk", progress=False)
+    assert np.array_equal(P.load(tmp_path / "parts" / "walk.policy").theta, whole.theta)
+    with pytest.raises(ValueError, match="weight_avg must be in"):
+        ppo.train(env, tiny_cfg(weight_avg=1.0), tmp_path / "bad", progress=False)

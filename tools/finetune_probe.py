@@ -13,6 +13,8 @@ side by side.
     python tools/finetune_probe.py base --stops 2.6M 3M 3.4M     # the command as it is
     python tools/finetune_probe.py failures --stops 2.6M 3M 3.4M # start_sampling="failures"
     python tools/finetune_probe.py lr2e-4 | noise | anneal ...    # see VARIANTS
+    python tools/finetune_probe.py avg0.99 --stops 3M 4.2M        # averaged weights; also evaluates the
+                                                                  # raw weights of the same run ("raw" rows)
 
 Prints one markdown row per stop (and keeps ``runs/ftprobe/VARIANT/report.jsonl``).
 """
@@ -26,6 +28,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import torch  # noqa: E402
 from start_frames import start_frames  # noqa: E402
 
 from pdlib.evaluation import evaluate  # noqa: E402
@@ -42,6 +45,8 @@ VARIANTS = {  # name: (EnvConfig changes, PPOConfig changes)
     "lr5e-5": ({}, dict(lr_actor=5e-5)),
     "envs256": ({}, dict(num_envs=256)),  # twice the batch per iteration, the same minibatch
     "failures": (dict(start_sampling="failures"), {}),
+    "avg0.99": ({}, dict(weight_avg=0.99)),  # the policy file: a moving average of the weights (training unchanged)
+    "avg0.995": ({}, dict(weight_avg=0.995)),
 }
 
 
@@ -61,15 +66,24 @@ def main(argv=None) -> None:
         cfg = ppo.PPOConfig(samples=s, cnp_lambda=0.02, **ppo_over)
         path = ppo.train(env_cfg, cfg, out, cnp="base/walk", resume=True, progress=False, name="walk_D")
         pol = P.load(path)
-        ev = evaluate.summary(pol, n=256, seconds=10.0, seed=0, motion_metrics=False)
-        fr = start_frames(pol)
-        bad = [int(i) for i, t in enumerate(fr["fell_at_s"]) if t == t]
-        row = dict(variant=a.variant, samples=int(pol.meta["samples"]), fall_rate=ev["fall_rate"],
-                   tracking_error=ev["tracking_error"], frames_falling=bad, num_starts=fr["num_starts"])  # fmt: skip
-        with (out / "report.jsonl").open("a") as f:
-            f.write(json.dumps(row) + "\n")
-        print(f"| {a.variant} | {row['samples'] / 1e6:.2f}M | {100 * row['fall_rate']:.1f} % | {row['tracking_error']:.3f} | "
-              f"{len(bad)} of {fr['num_starts']}: {bad} |", flush=True)  # fmt: skip
+        report(out, a.variant, pol)
+        if ppo_over.get("weight_avg"):  # the same run's last weights, as the checkpoint holds them
+            ck = torch.load(out / "checkpoint.pt", weights_only=False)
+            pol.actor.load_state_dict(ck["actor"])
+            report(out, "raw", pol)
+
+
+def report(out: Path, variant: str, pol: P.Policy) -> None:
+    """Evaluate ``pol`` as ``pdlib eval`` does and from each start frame; one row to the report and stdout."""
+    ev = evaluate.summary(pol, n=256, seconds=10.0, seed=0, motion_metrics=False)
+    fr = start_frames(pol)
+    bad = [int(i) for i, t in enumerate(fr["fell_at_s"]) if t == t]
+    row = dict(variant=variant, samples=int(pol.meta["samples"]), fall_rate=ev["fall_rate"],
+               tracking_error=ev["tracking_error"], frames_falling=bad, num_starts=fr["num_starts"])  # fmt: skip
+    with (out / "report.jsonl").open("a") as f:
+        f.write(json.dumps(row) + "\n")
+    print(f"| {variant} | {row['samples'] / 1e6:.2f}M | {100 * row['fall_rate']:.1f} % | {row['tracking_error']:.3f} | "
+          f"{len(bad)} of {fr['num_starts']}: {bad} |", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

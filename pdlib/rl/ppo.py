@@ -27,6 +27,7 @@ where it stopped.
 
 from __future__ import annotations
 
+import copy
 import csv
 import dataclasses
 import io
@@ -117,6 +118,15 @@ class PPOConfig:
     over the ``samples`` budget, as CleanRL's ``anneal_lr`` (per iteration, from the samples done,
     so a resume continues the same schedule); False = constant. Measured on walk fine-tuned to D
     over 3M samples: 23.4 % falls against 12.1 % at a constant step (docs/training-notes.md)"""
+    weight_avg: float = 0.0
+    """if > 0: the policy file holds an exponential moving average of the actor's weights over
+    iterations, ``avg = weight_avg * avg + (1 - weight_avg) * theta`` after each update (Polyak
+    averaging; the average starts at the first weights), instead of the last update's weights.
+    Training itself is unchanged (it goes on from the raw weights; the checkpoint keeps both), so
+    the log and the checkpoint's actor are bit for bit those of a run without it. 0 = off;
+    0.9 .. 0.999 (0.99: a half-life of 69 iterations). Measured on walk fine-tuned to D: the same
+    9-18 % plateau of falls as the last weights, lagging them while the run improves
+    (docs/training-notes.md)"""
     kl_target: float | None = None
     """adaptive actor step size (as rl_games, which ASE/AMP use): divided by 1.5 when the
     approximate KL of a minibatch exceeds 2x this, multiplied by 1.5 (up to ``lr_actor``) below
@@ -381,6 +391,8 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
     if cfg.batch % cfg.minibatch == 1:  # its advantage would be normalised by the std of one number: NaN
         raise ValueError(f"num_envs * horizon = {cfg.batch} leaves a last minibatch of 1 sample (minibatch "
                          f"{cfg.minibatch}), whose normalised advantage is NaN: change num_envs, horizon or minibatch")
+    if not 0.0 <= cfg.weight_avg < 1.0:
+        raise ValueError(f"weight_avg must be in [0, 1) (0 = off, 0.99 a half-life of 69 iterations), not {cfg.weight_avg}")
     if cfg.overlap_critic not in ("auto", "on", "off"):
         raise ValueError(f"overlap_critic must be 'auto', 'on' or 'off', not {cfg.overlap_critic!r}")
     out = Path(out_dir)
@@ -411,6 +423,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
     else:  # from scratch: the output bias starts at the clip's mean pose, the rest is random
         with torch.no_grad():
             actor.pi[-1].bias.copy_(torch.as_tensor(env.mean_pose(), dtype=torch.float32))
+    theta_avg = actor.theta_tensor().detach().clone() if cfg.weight_avg > 0 else None
     critic = Critic(obs_dim, cfg.critic_hidden)
     amp = None
     if env_cfg.reward == "amp":
@@ -442,6 +455,8 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             theta_cnp = ck["theta_cnp"]
         if amp is not None and ck.get("amp") is not None:
             amp.load_state_dict(ck["amp"])
+        if theta_avg is not None:  # a checkpoint without an average (made with weight_avg 0): start it here
+            theta_avg = ck["theta_avg"] if ck.get("theta_avg") is not None else actor.theta_tensor().detach().clone()
         exact = ck.get("env") is not None
         if exact:  # every character where it was, the generators where they were: bit for bit
             obs = env.load_state_dict(ck["env"])
@@ -472,7 +487,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         # policy file one iteration behind the checkpoint: write both from it now, before a budget the
         # checkpoint already meets ends the run without another iteration (and so without writing them)
         log_writer.write(st.log)
-        _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
+        _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta, theta_avg=theta_avg)
     overlap = cfg.overlap_critic == "on" or (cfg.overlap_critic == "auto" and env.cfg.nthread >= 2)
     pending, due = None, None  # the critic's steps still running beside the rollout, the checkpoint waiting for them
 
@@ -491,13 +506,15 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             _atomic_torch_save(dict(actor=actor.state_dict(), critic=critic.state_dict(), opt_pi=opt_pi.state_dict(),
                                     opt_v=opt_v.state_dict(), state=_state_dict(st), theta_cnp=theta_cnp,
                                     amp=amp.state_dict() if amp is not None else None, run_config=run_config,
+                                    theta_avg=theta_avg,
                                     env_rng_seed=d["env_rng_seed"], gen_seed=d["gen_seed"],
                                     env=d["env"], gen_state=d["gen_state"], ep_len=d["ep_len"]), ckpt_path)  # fmt: skip
             log_writer.write(st.log)
-            _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta, last=d["last"])
+            _save_policy(out / f"{name}.policy", actor, env_cfg, cfg, st, cnp_meta, meta, last=d["last"], theta_avg=theta_avg)
         if d is not None and d["snapshot"]:  # each time the wall clock passed a multiple of the interval
             (out / "snapshots").mkdir(exist_ok=True)  # (whatever files a copied or resumed run folder holds)
-            _save_policy(out / "snapshots" / f"{name}_{int(st.wall_s):05d}s.policy", actor, env_cfg, cfg, st, cnp_meta, meta)
+            _save_policy(out / "snapshots" / f"{name}_{int(st.wall_s):05d}s.policy", actor, env_cfg, cfg, st, cnp_meta, meta,
+                         theta_avg=theta_avg)
         tm["log_checkpoint"] += time.perf_counter() - t1
         return None, None
 
@@ -622,6 +639,9 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             stats["loss_pi"].append(float(loss_pi.detach()))
             stats["loss_cnp"].append(float(loss_cnp.detach()))
         t1 = time.perf_counter()
+        if theta_avg is not None:
+            with torch.no_grad():
+                theta_avg.mul_(cfg.weight_avg).add_(actor.theta_tensor(), alpha=1.0 - cfg.weight_avg)
         tm["actor_update"] += t1 - t0
         if overlap:
             pending = critic_job  # joined after the next rollout, or below if this iteration is the last
@@ -702,10 +722,13 @@ def _brief(v) -> str:
 
 
 def _save_policy(path, actor, env_cfg: EnvConfig, cfg: PPOConfig, st: TrainState, cnp_name, extra,
-                 last: bool = False):
-    """Write the policy file as training stands. It is rewritten every iteration, so its
+                 last: bool = False, theta_avg: torch.Tensor | None = None):
+    """Write the policy file as training stands (with ``theta_avg``, the averaged weights of
+    ``PPOConfig.weight_avg`` in place of the actor's). It is rewritten every iteration, so its
     ``made_with`` (two git calls, about 18 ms) is asked at most once a minute, and afresh for the
     ``last`` write of a run."""
+    if theta_avg is not None:
+        actor = copy.deepcopy(actor).set_theta(theta_avg.numpy())
     meta = dict(
         name=Path(path).stem, **env_cfg.to_meta(),  # the environment, read back by EnvConfig.from_meta
         cnp=cnp_name, cnp_lambda=cfg.cnp_lambda if cnp_name else 0.0,
