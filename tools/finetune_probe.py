@@ -47,6 +47,8 @@ VARIANTS = {  # name: (EnvConfig changes, PPOConfig changes)
     "failures": (dict(start_sampling="failures"), {}),
     "avg0.99": ({}, dict(weight_avg=0.99)),  # the policy file: a moving average of the weights (training unchanged)
     "avg0.995": ({}, dict(weight_avg=0.995)),
+    "std0.03": ({}, dict(action_std=0.03)),  # the Gaussian actions' fixed std (0.05): nearer the evaluation's mean actions
+    "std0.08": ({}, dict(action_std=0.08)),
 }
 
 
