@@ -638,10 +638,10 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
                         g["lr"] = min(g["lr"] * 1.5, top)
             stats["loss_pi"].append(float(loss_pi.detach()))
             stats["loss_cnp"].append(float(loss_cnp.detach()))
-        t1 = time.perf_counter()
         if theta_avg is not None:
             with torch.no_grad():
                 theta_avg.mul_(cfg.weight_avg).add_(actor.theta_tensor(), alpha=1.0 - cfg.weight_avg)
+        t1 = time.perf_counter()
         tm["actor_update"] += t1 - t0
         if overlap:
             pending = critic_job  # joined after the next rollout, or below if this iteration is the last
