@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pdlib.policyset import dataset
+from pdlib.figures.pca_figures import pca_data
 from pdlib.policyset import pca as PC
 
 
@@ -31,17 +31,16 @@ def row(name: str, arm) -> str:
 
 
 def main() -> None:
-    c = dataset.load("motions", split=None, cond="motion")
-    ab = dataset.load("motions_ablation", split=None, cond="motion")
-    d = dataset.load("motions_pull", split=None, cond="motion")
-    b = ab.subset([i for i, e in enumerate(ab.meta) if e["cnp"] == "base/tpose"])
+    arms = pca_data("full", source="motions").arms  # the arms as Figs. 3 and 5 draw them
+    missing = [k for k in "bd" if k not in arms]
+    if missing:
+        raise SystemExit(f"arm(s) {', '.join(missing)} not built: pdlib set build motions_ablation motions_pull")
     print("| arm | N | 2-D silhouette (per motion) | full-space silhouette | mean distance within / between (ratio) "
           "| motions' means, share of the variance |")  # fmt: skip
     print("|---|---|---|---|---|---|")
-    for name, arm in (("(c) the motion set, the same motions and seeds", PC._subset_like(c, d)), ("(b) lambda 0", b),
-                      ("(d) lambda 0.2", d)):  # fmt: skip
-        print(row(name, arm))
-
+    for name, ps in (("(c) the motion set, the same motions and seeds", PC._subset_like(arms["c"].ps, arms["d"].ps)),
+                     ("(b) lambda 0", arms["b"].ps), ("(d) lambda 0.2", arms["d"].ps)):  # fmt: skip
+        print(row(name, ps))
 
 if __name__ == "__main__":
     main()
