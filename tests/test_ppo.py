@@ -469,3 +469,23 @@ def test_weight_avg_puts_the_moving_average_in_the_policy_file_and_trains_the_sa
     assert np.array_equal(P.load(tmp_path / "parts" / "walk.policy").theta, whole.theta)
     with pytest.raises(ValueError, match="weight_avg must be in"):
         ppo.train(env, tiny_cfg(weight_avg=1.0), tmp_path / "bad", progress=False)
+
+
+def test_critic_warmup_trains_the_critic_alone_for_its_iterations(tmp_path):
+    """``critic_warmup=2``: the first iteration's rollout and critic loss are the plain run's, the
+    actor stays the CNP through the two warm-up iterations (whose log rows carry no actor losses)
+    and moves in the third; a negative count is refused."""
+    env, it = EnvConfig(motion="walk", nthread=1), 8 * 16
+    cnp = P.load(P.resolve("base/walk")).theta
+    warm = ppo.train(env, tiny_cfg(samples=2 * it, critic_warmup=2), tmp_path / "w", cnp="base/walk", progress=False)
+    assert np.array_equal(P.load(warm).theta, cnp)
+    plain = ppo.train(env, tiny_cfg(samples=it), tmp_path / "p", cnp="base/walk", progress=False)
+    assert not np.array_equal(P.load(plain).theta, cnp)
+    lw, lp = ppo.load_log(tmp_path / "w" / "log.csv"), ppo.load_log(tmp_path / "p" / "log.csv")
+    assert lw[0]["mean_reward"] == lp[0]["mean_reward"] and lw[0]["loss_v"] == lp[0]["loss_v"]
+    assert all(r["loss_pi"] != r["loss_pi"] for r in lw) and lp[0]["loss_pi"] == lp[0]["loss_pi"]  # NaN: not logged
+    third = ppo.train(env, tiny_cfg(samples=3 * it, critic_warmup=2), tmp_path / "w", cnp="base/walk", resume=True,
+                      progress=False)  # fmt: skip
+    assert not np.array_equal(P.load(third).theta, cnp)
+    with pytest.raises(ValueError, match="critic_warmup must be >= 0"):
+        ppo.train(env, tiny_cfg(critic_warmup=-1), tmp_path / "bad", progress=False)

@@ -49,6 +49,9 @@ VARIANTS = {  # name: (EnvConfig changes, PPOConfig changes)
     "avg0.995": ({}, dict(weight_avg=0.995)),
     "std0.03": ({}, dict(action_std=0.03)),  # the Gaussian actions' fixed std (0.05): nearer the evaluation's mean actions
     "std0.08": ({}, dict(action_std=0.08)),
+    "warmup20": ({}, dict(critic_warmup=20)),  # the critic alone for the first 20 iterations (82k samples)
+    "lambda0": ({}, dict(cnp_lambda=0.0)),  # no pull back to base/walk
+    "lambda0.1": ({}, dict(cnp_lambda=0.1)),  # five times the pull
 }
 
 
@@ -65,7 +68,7 @@ def main(argv=None) -> None:
     out = Path(a.out) / a.variant
     env_cfg = EnvConfig(motion="walk", morph="D", nthread=1, **env_over)
     for s in stops:
-        cfg = ppo.PPOConfig(samples=s, cnp_lambda=0.02, **ppo_over)
+        cfg = ppo.PPOConfig(samples=s, **{"cnp_lambda": 0.02, **ppo_over})
         path = ppo.train(env_cfg, cfg, out, cnp="base/walk", resume=True, progress=False, name="walk_D")
         pol = P.load(path)
         report(out, a.variant, pol)

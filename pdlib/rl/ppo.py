@@ -127,6 +127,10 @@ class PPOConfig:
     0.9 .. 0.999 (0.99: a half-life of 69 iterations). Measured on walk fine-tuned to D: the same
     9-18 % plateau of falls as the last weights, lagging them while the run improves
     (docs/training-notes.md)"""
+    critic_warmup: int = 0
+    """iterations at the start of a run in which only the critic learns (the actor's steps are
+    skipped; its samples still count), so that a fine-tune's first advantages come from a critic
+    fitted to its CNP's returns instead of a random one; 0 = off; 5 .. 50"""
     kl_target: float | None = None
     """adaptive actor step size (as rl_games, which ASE/AMP use): divided by 1.5 when the
     approximate KL of a minibatch exceeds 2x this, multiplied by 1.5 (up to ``lr_actor``) below
@@ -391,6 +395,8 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
     if cfg.batch % cfg.minibatch == 1:  # its advantage would be normalised by the std of one number: NaN
         raise ValueError(f"num_envs * horizon = {cfg.batch} leaves a last minibatch of 1 sample (minibatch "
                          f"{cfg.minibatch}), whose normalised advantage is NaN: change num_envs, horizon or minibatch")
+    if cfg.critic_warmup < 0:
+        raise ValueError(f"critic_warmup must be >= 0 iterations (0 = off), not {cfg.critic_warmup}")
     if not 0.0 <= cfg.weight_avg < 1.0:
         raise ValueError(f"weight_avg must be in [0, 1) (0 = off, 0.99 a half-life of 69 iterations), not {cfg.weight_avg}")
     if cfg.overlap_critic not in ("auto", "on", "off"):
@@ -610,7 +616,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         if overlap:
             critic_job.start()
         t0 = time.perf_counter()
-        for mb in mbs:
+        for mb in mbs if st.iteration >= cfg.critic_warmup else ():  # critic_warmup: the critic alone
             mu = actor.pi(pi_in[mb])  # actor(b_obs[mb])
             new_logp = gaussian_log_prob(b_act[mb], mu, actor.action_std, full_scale=True).sum(-1)  # actor.dist
             a_mb = b_adv[mb]
@@ -662,7 +668,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
             episode_len=round(float(np.mean(finished_len)), 2) if finished_len else "",
             episodes=len(finished_len), diverged=n_diverged, cnp_dist=round(cnp_dist, 5),
             lr_actor=opt_pi.param_groups[0]["lr"],
-            **{k: round(float(np.mean(v)), 6) for k, v in stats.items() if k != "loss_v" or pending is None},
+            **{k: round(float(np.mean(v)), 6) for k, v in stats.items() if v and (k != "loss_v" or pending is None)},
             **{k: round(v, 5) for k, v in amp_stats.items()},
         )  # fmt: skip
         st.log.append(row)
