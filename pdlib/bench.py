@@ -71,9 +71,11 @@ def sim(num_envs: int = 128, control_steps: int = 60, repeats: int = 3, seed: in
     )  # fmt: skip
 
 
-def train(iterations: int = 40, seed: int = 0, threads: int | None = None, overlap_critic: str = "auto") -> dict:
+def train(iterations: int = 40, seed: int = 0, threads: int | None = None, overlap_critic: str = "auto",
+          num_envs: int = 128) -> dict:
     """Samples/s of a short training run against the physics limit, with a breakdown by phase
-    (``overlap_critic``: :attr:`pdlib.rl.ppo.PPOConfig.overlap_critic`)."""
+    (``overlap_critic``: :attr:`pdlib.rl.ppo.PPOConfig.overlap_critic`; ``num_envs`` characters, the
+    horizon unchanged, so a larger batch per iteration)."""
     import tempfile
 
     import torch
@@ -82,7 +84,7 @@ def train(iterations: int = 40, seed: int = 0, threads: int | None = None, overl
     from pdlib.sim.env import EnvConfig
 
     env_cfg = EnvConfig(motion="walk", **({} if threads is None else dict(nthread=threads)))
-    cfg = ppo.PPOConfig(seed=seed, overlap_critic=overlap_critic)
+    cfg = ppo.PPOConfig(seed=seed, overlap_critic=overlap_critic, num_envs=num_envs)
     cfg.samples = iterations * cfg.batch
     timing: dict = {}
     with tempfile.TemporaryDirectory() as d:
@@ -93,7 +95,7 @@ def train(iterations: int = 40, seed: int = 0, threads: int | None = None, overl
     limit_samples = limit["raw_physics_steps_per_s"] / limit["substeps"]
     phases = {k: timing[k] for k in ppo.PHASES}
     return dict(
-        iterations=iterations, samples=timing["samples"], wall_s=timing["total"], samples_per_s=round(samples_per_s, 1),
+        iterations=iterations, num_envs=num_envs, samples=timing["samples"], wall_s=timing["total"], samples_per_s=round(samples_per_s, 1),
         physics_limit_samples_per_s=round(limit_samples, 1), ratio=round(samples_per_s / limit_samples, 3),
         threads=limit["threads"], breakdown_s=phases, breakdown_share={k: round(v / timing["total"], 3) for k, v in phases.items()},
         breakdown_sum_s=round(sum(phases.values()), 3),

@@ -106,6 +106,7 @@ def _add_bench(sub) -> None:
     p.add_argument("--profile", choices=PROFILES, default=None, help="train: quick 4 iterations, full 40")
     p.add_argument("--iterations", type=pos_int, default=None, help="train: PPO iterations to time")
     p.add_argument("--threads", type=pos_int, default=None, help="threads: physics (sim, train), torch (sample); default: every core")
+    p.add_argument("--envs", type=pos_int, default=128, help="sim, train: characters stepped together (pdlib train's default 128)")
     p.set_defaults(func=_cmd_bench)
 
 
@@ -521,7 +522,7 @@ def _add_set(sub) -> None:
 def _bench_sim(args: argparse.Namespace) -> dict:
     from pdlib import bench
 
-    return bench.sim(seed=args.seed, threads=args.threads)
+    return bench.sim(num_envs=args.envs, seed=args.seed, threads=args.threads)
 
 
 BENCH_TARGETS["sim"] = _bench_sim
@@ -532,7 +533,7 @@ def _bench_train(args: argparse.Namespace) -> dict:
     from pdlib.config import get_profile
 
     its = args.iterations or (4 if get_profile(args.profile) == "quick" else 40)
-    return bench.train(iterations=its, seed=args.seed, threads=args.threads)
+    return bench.train(iterations=its, seed=args.seed, threads=args.threads, num_envs=args.envs)
 
 
 BENCH_TARGETS["train"] = _bench_train

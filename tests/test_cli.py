@@ -76,13 +76,24 @@ def test_train_flags_choose_how_the_cnp_term_is_applied():
 def test_bench_train_breakdown_sums_to_the_total(capsys):
     import json
 
-    assert cli.main(["bench", "train", "--profile", "quick", "--iterations", "2", "--json"]) == 0
+    assert cli.main(["bench", "train", "--profile", "quick", "--iterations", "2", "--envs", "64", "--json"]) == 0
     r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert r["samples"] == 2 * 128 * 32 and r["samples_per_s"] > 0 and 0 < r["ratio"] < 1.5
+    assert r["samples"] == 2 * 64 * 32 and r["num_envs"] == 64 and r["samples_per_s"] > 0 and 0 < r["ratio"] < 1.5
     assert set(r["breakdown_s"]) == {"physics", "sensing", "obs_reward", "policy_forward", "gae", "actor_update",
                                      "critic_update", "log_checkpoint", "other"}  # fmt: skip
     assert abs(sum(r["breakdown_s"].values()) - r["wall_s"]) <= 0.05 * r["wall_s"]
     assert r["breakdown_s"]["physics"] > 0 and all(v >= -1e-3 for v in r["breakdown_s"].values())
+
+
+def test_bench_sim_replays_the_environments_states_as_raw_physics(capsys):
+    """``pdlib bench sim``: the environment's steps and the raw physics of the same states, in
+    steps of the same unit (physics steps = control steps x substeps), on --envs characters."""
+    import json
+
+    assert cli.main(["bench", "sim", "--envs", "16", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert r["num_envs"] == 16 and r["substeps"] == 5 and r["env_steps_per_s"] > 0 and r["raw_physics_steps_per_s"] > 0
+    assert abs(r["ratio"] - r["env_steps_per_s"] * r["substeps"] / r["raw_physics_steps_per_s"]) < 2e-3 and 0 < r["ratio"] < 1.5
 
 
 def test_train_defaults_are_the_config_dataclasses_defaults():
