@@ -232,14 +232,14 @@ def test_targets_pass_on_tight_clusters():
     assert split.passed is None and split.value > 0.9 and "at most" in split.detail  # tight clusters
     # and on the arms' terms: the motion set's policies of the arms' 4 motions (no seeds recorded here)
     c, a, _ = _arms()
-    same = PC._subset_like(c, a)
+    same = PC.subset_like(c, a)
     assert sorted(set(PC.motion_labels(same))) == sorted(set(PC.motion_labels(a))) and len(same) < len(c)
     assert np.isclose(rep["between-motion variance share, (c), the arms' motions and seeds"].value,
                       PC.variance_split(same, PC.motion_labels(same)).between)
     for ps, seeds in ((c, [0, 1, 2, 3, 4]), (a, [0, 1, 2])):  # with seeds: only the arms' seeds count
         for i, m in enumerate(ps.meta):
             m["seed"] = seeds[i % len(seeds)]
-    assert {m["seed"] for m in PC._subset_like(c, a).meta} == {0, 1, 2}
+    assert {m["seed"] for m in PC.subset_like(c, a).meta} == {0, 1, 2}
 
 
 def test_an_arm_that_groups_by_its_seeds_shows_it():

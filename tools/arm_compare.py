@@ -38,7 +38,7 @@ def main() -> None:
     print("| arm | N | 2-D silhouette (per motion) | full-space silhouette | mean distance within / between (ratio) "
           "| motions' means, share of the variance |")  # fmt: skip
     print("|---|---|---|---|---|---|")
-    for name, ps in (("(c) the motion set, the same motions and seeds", PC._subset_like(arms["c"].ps, arms["d"].ps)),
+    for name, ps in (("(c) the motion set, the same motions and seeds", PC.subset_like(arms["c"].ps, arms["d"].ps)),
                      ("(b) lambda 0", arms["b"].ps), ("(d) lambda 0.2", arms["d"].ps)):  # fmt: skip
         print(row(name, ps))
 

@@ -29,7 +29,7 @@ def rows(ps) -> list[dict]:
     for k in range(2, len(motions) + 1):
         share, held, bound = [], [], []
         for sub in itertools.combinations(motions, k):
-            s = PC._subset_motions(ps, set(sub))
+            s = PC.subset_motions(ps, set(sub))
             split = PC.variance_split(s, PC.motion_labels(s), k)
             share.append(split.between)
             held.append(float(np.cumsum(PC.fit_pca(s).explained_variance_ratio)[k - 1]))

@@ -15,7 +15,8 @@ which uses :func:`fit_pca` below: one PCA for notebooks 01 and 05 and the model)
 * :func:`variance_split`: the share of the variance between the motions' means, and the upper
   bound it puts on what the first k components can hold (why Fig. 5's 80 % is or is not reachable).
 * :func:`distance_to_cnp`: ``||theta_i - theta_cnp||`` per policy.
-* :func:`motion_labels`: the motion of every policy of a loaded set (for colouring).
+* :func:`motion_labels`: the motion of every policy of a loaded set (for colouring);
+  :func:`subset_motions` and :func:`subset_like` select some motions (and seeds) of a set.
 
 The PCA is a plain SVD of the centred float64 ``theta`` (no scikit-learn at run time; the tests
 hold it against ``sklearn.decomposition.PCA``), with scikit-learn's sign convention (the largest
@@ -401,7 +402,7 @@ def motion_quality(ps, max_fall_rate: float = 0.2, max_tracking_error: float = 0
     return out
 
 
-def _subset_motions(ps, keep: set[str], seeds: set | None = None):
+def subset_motions(ps, keep: set[str], seeds: set | None = None):
     """The policies of ``ps`` of the motions ``keep`` and, where ``seeds`` is given and every one of
     them records its seed, of those seeds."""
     mot = motion_labels(ps)
@@ -411,11 +412,11 @@ def _subset_motions(ps, keep: set[str], seeds: set | None = None):
     return ps.subset(rows)
 
 
-def _subset_like(ps, ref):
+def subset_like(ps, ref):
     """The policies of ``ps`` of the motions of ``ref`` and, where both record them, its seeds: the
     motion set on the ablation's terms (4 motions x seeds 0-2), so that a share compares like with like."""
     seeds = {m.get("seed") for m in ref.meta} if ref.meta is not None else None
-    return _subset_motions(ps, set(motion_labels(ref)), seeds)
+    return subset_motions(ps, set(motion_labels(ref)), seeds)
 
 
 def _r3(x):
@@ -460,9 +461,9 @@ def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, *, min_silhoue
                     None if sil_c is None else sil_c >= min_silhouette, f"{len(motion_set)} policies"))
     if arm_a is not None:
         keep = set(motion_labels(arm_a))
-        sub = _subset_motions(motion_set, keep)
+        sub = subset_motions(motion_set, keep)
         sil_c4, sil_a = _silhouette_2d(sub), _silhouette_2d(arm_a)
-        like = _subset_like(motion_set, arm_a)  # and on arm (a)'s seeds alone, like for like
+        like = subset_like(motion_set, arm_a)  # and on arm (a)'s seeds alone, like for like
         sil_like = _silhouette_2d(like) if len(like) < len(sub) else None
         gain = None if sil_c4 is None or sil_a is None else sil_c4 - sil_a
         t.append(Target("silhouette gain over arm (a), same motions", gain, f">= {min_gain}",
@@ -491,7 +492,7 @@ def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, *, min_silhoue
             t.append(Target(f"components reaching {min_variance:.0%}, {name}", c, "reported", None,
                             f"of at most {min(len(arm), arm.dim) - 1} (N = {len(arm)})"))
     ref = next((arm for arm in (arm_a, arm_b, arm_d) if arm is not None), None)
-    same = _subset_like(motion_set, ref) if ref is not None else None  # the arms' motions and seeds
+    same = subset_like(motion_set, ref) if ref is not None else None  # the arms' motions and seeds
     for name, arm in (("motion set", motion_set), ("(c), the arms' motions and seeds", same), ("arm (a)", arm_a),
                       ("arm (b)", arm_b), ("arm (d)", arm_d)):  # fmt: skip
         mot = motion_labels(arm) if arm is not None and len(arm) >= 2 else []
