@@ -8,7 +8,10 @@
   actor in the loop (observation, reward, termination, resets included);
 * ``ratio = env_steps_per_s * substeps / raw_physics_steps_per_s`` (1.0 = no overhead at all).
 
-Each is the median of ``repeats`` timings taken in the same process, one after the other.
+Each repeat times the environment and then the raw physics of the states it stepped through; the
+steps/s are the medians over ``repeats``, the ratio the median of each repeat's own ratio (its two
+timings seconds apart, so that the host's speed, which drifts by 10-20 % from one repeat to the
+next on a shared machine, cancels), with its range (``ratio_min``, ``ratio_max``).
 
 ``train()`` measures a fixed short ``pdlib train`` run (its defaults: walk on A from the T-pose
 CNP, 128 characters, horizon 32) and, in the same process, the raw physics limit in samples/s
@@ -25,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 
-def sim(num_envs: int = 128, control_steps: int = 60, repeats: int = 3, seed: int = 0, motion: str = "walk",
+def sim(num_envs: int = 128, control_steps: int = 60, repeats: int = 5, seed: int = 0, motion: str = "walk",
         threads: int | None = None) -> dict:
     import mujoco
     import torch
@@ -64,10 +67,11 @@ def sim(num_envs: int = 128, control_steps: int = 60, repeats: int = 3, seed: in
         raw.append(num_envs * len(res["states"]) * sub / (time.perf_counter() - t))
     env.close()
     raw_s, env_s = float(np.median(raw)), float(np.median(envt))
+    ratios = np.array(envt) * sub / np.array(raw)
     return dict(
         motion=motion, num_envs=num_envs, substeps=sub, timestep_s=env.timestep, threads=env.cfg.nthread,
-        cpu_count=os.cpu_count(), raw_physics_steps_per_s=round(raw_s, 1), env_steps_per_s=round(env_s, 1),
-        ratio=round(env_s * sub / raw_s, 3),
+        cpu_count=os.cpu_count(), repeats=repeats, raw_physics_steps_per_s=round(raw_s, 1), env_steps_per_s=round(env_s, 1),
+        ratio=round(float(np.median(ratios)), 3), ratio_min=round(float(ratios.min()), 3), ratio_max=round(float(ratios.max()), 3),
     )  # fmt: skip
 
 

@@ -86,14 +86,14 @@ def test_bench_train_breakdown_sums_to_the_total(capsys):
 
 
 def test_bench_sim_replays_the_environments_states_as_raw_physics(capsys):
-    """``pdlib bench sim``: the environment's steps and the raw physics of the same states, in
-    steps of the same unit (physics steps = control steps x substeps), on --envs characters."""
+    """``pdlib bench sim`` on --envs characters: steps/s of the environment and of the raw physics
+    of the same states, and the median of the repeats' ratios within their range."""
     import json
 
     assert cli.main(["bench", "sim", "--envs", "16", "--json"]) == 0
     r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert r["num_envs"] == 16 and r["substeps"] == 5 and r["env_steps_per_s"] > 0 and r["raw_physics_steps_per_s"] > 0
-    assert abs(r["ratio"] - r["env_steps_per_s"] * r["substeps"] / r["raw_physics_steps_per_s"]) < 2e-3 and 0 < r["ratio"] < 1.5
+    assert r["repeats"] == 5 and r["ratio_min"] <= r["ratio"] <= r["ratio_max"] and 0 < r["ratio"] < 1.5
 
 
 def test_train_defaults_are_the_config_dataclasses_defaults():

@@ -52,6 +52,8 @@ VARIANTS = {  # name: (EnvConfig changes, PPOConfig changes)
     "warmup20": ({}, dict(critic_warmup=20)),  # the critic alone for the first 20 iterations (82k samples)
     "lambda0": ({}, dict(cnp_lambda=0.0)),  # no pull back to base/walk
     "lambda0.1": ({}, dict(cnp_lambda=0.1)),  # five times the pull
+    "gamma0.98": ({}, dict(gamma=0.98)),  # a longer horizon (1.7 s at 30 Hz against 0.95's 0.67 s)
+    "gamma0.99": ({}, dict(gamma=0.99)),  # 3.3 s: a fall seconds ahead weighs on today's action
 }
 
 
@@ -60,18 +62,19 @@ def main(argv=None) -> None:
     ap.add_argument("variant", choices=sorted(VARIANTS))
     ap.add_argument("--stops", nargs="+", default=["2.6M", "3M", "3.4M"], help="sample counts to evaluate at")
     ap.add_argument("--out", default="runs/ftprobe")
+    ap.add_argument("--seed", type=int, default=0, help="the run's seed (PPOConfig.seed); not 0: the folder VARIANT-sSEED")
     a = ap.parse_args(argv)
     env_over, ppo_over = VARIANTS[a.variant]
     stops = sorted(parse_samples(s) for s in a.stops)
     if ppo_over.get("lr_anneal"):
         stops = stops[-1:]
-    out = Path(a.out) / a.variant
+    out = Path(a.out) / (a.variant if a.seed == 0 else f"{a.variant}-s{a.seed}")
     env_cfg = EnvConfig(motion="walk", morph="D", nthread=1, **env_over)
     for s in stops:
-        cfg = ppo.PPOConfig(samples=s, **{"cnp_lambda": 0.02, **ppo_over})
+        cfg = ppo.PPOConfig(samples=s, seed=a.seed, **{"cnp_lambda": 0.02, **ppo_over})
         path = ppo.train(env_cfg, cfg, out, cnp="base/walk", resume=True, progress=False, name="walk_D")
         pol = P.load(path)
-        report(out, a.variant, pol)
+        report(out, a.variant if a.seed == 0 else f"{a.variant}, seed {a.seed}", pol)
         if ppo_over.get("weight_avg"):  # the same run's last weights, as the checkpoint holds them
             ck = torch.load(out / "checkpoint.pt", weights_only=False)
             pol.actor.load_state_dict(ck["actor"])
