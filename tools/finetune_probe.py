@@ -15,6 +15,7 @@ side by side.
     python tools/finetune_probe.py lr2e-4 | noise | anneal ...    # see VARIANTS
     python tools/finetune_probe.py avg0.99 --stops 3M 4.2M        # averaged weights; also evaluates the
                                                                   # raw weights of the same run ("raw" rows)
+    python tools/finetune_probe.py base --seed 1 --stops 3M 4.2M  # another seed: runs/ftprobe/base-s1
 
 Prints one markdown row per stop (and keeps ``runs/ftprobe/VARIANT/report.jsonl``).
 """
