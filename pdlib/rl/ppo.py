@@ -131,7 +131,7 @@ class PPOConfig:
     """iterations at the start of a run in which only the critic learns (the actor's steps are
     skipped; its samples still count), so that a fine-tune's first advantages come from a critic
     fitted to its CNP's returns instead of a random one; 0 = off; 5 .. 50. Measured on walk
-    fine-tuned to D: 20 iterations gave the same 13-19 % plateau of falls (docs/training-notes.md)"""
+    fine-tuned to D: 20 iterations gave 12.9-19.1 % falls at 3-5.25M samples, the plateau (docs/training-notes.md)"""
     kl_target: float | None = None
     """adaptive actor step size (as rl_games, which ASE/AMP use): divided by 1.5 when the
     approximate KL of a minibatch exceeds 2x this, multiplied by 1.5 (up to ``lr_actor``) below
