@@ -277,6 +277,10 @@ def test_the_next_sets_specs_parse_into_the_jobs_their_issues_ask_for():
     pull = sets.load_spec("motions_pull")  # the fourth arm: a pull that reaches equilibrium within a job
     assert {(j.cnp, j.cnp_lambda) for j in pull.jobs} == {("base/tpose", 0.2)} and pull.jobs[0].samples == mot.jobs[0].samples
     assert sorted((j.motion, j.seed) for j in pull.jobs) == sorted((j.motion, j.seed) for j in abl.jobs if j.cnp == "none")
+    adam = sets.load_spec("motions_adam")  # the fifth arm: the paper's lambda inside Adam's loss
+    assert {(j.cnp, j.cnp_lambda, dict(j.train).get("cnp_in_adam")) for j in adam.jobs} == {("base/tpose", 0.02, True)}
+    assert sorted((j.motion, j.seed) for j in adam.jobs) == sorted((j.motion, j.seed) for j in pull.jobs)
+    assert adam.jobs[0].samples == mot.jobs[0].samples and "--cnp-in-adam" in adam.jobs[0].argv("run")
     ft = sets.load_spec("walk_fast_ft")  # Figs. 22-23: the fast walk with the walk as its CNP
     assert len(ft.jobs) == 4 and {(j.motion, j.body, j.cnp) for j in ft.jobs} == {("walk_fast", "A", "base/walk")}
     fs = sets.load_spec("walk_fast_from_set")  # the same, from the motion set's own walk (Figs. 16, 22)

@@ -1,9 +1,10 @@
 """Notebook 01's arms side by side on the ablation's terms: the motion set on the same motions
-and seeds (arm (c)), arm (b) (``motions_ablation`` from ``base/tpose``, lambda 0) and arm (d)
-(``motions_pull``, lambda 0.2). Per arm: the 2-D silhouette by motion and per motion, the
+and seeds (arm (c)), arm (b) (``motions_ablation`` from ``base/tpose``, lambda 0), arm (d)
+(``motions_pull``, lambda 0.2) and, as far as it is built, arm (e) (``motions_adam``: the paper's
+lambda 0.02 inside Adam's loss), each arm after the motion set on exactly its own jobs' motions and seeds. Per arm: the 2-D silhouette by motion and per motion, the
 silhouette in the full weight space, the mean distance between two policies of one motion and of
 two motions, and the share of the variance the motions' means hold (``pca.variance_split``).
-Read in docs/training-notes.md (session 26: arm (d) built).
+Read in docs/training-notes.md (session 26: arm (d) built; session 28: arm (e)).
 
     python tools/arm_compare.py
 """
@@ -31,6 +32,8 @@ def row(name: str, arm) -> str:
 
 
 def main() -> None:
+    from pdlib.policyset import builder, dataset
+
     arms = pca_data("full", source="motions").arms  # the arms as Figs. 3 and 5 draw them
     missing = [k for k in "bd" if k not in arms]
     if missing:
@@ -38,9 +41,20 @@ def main() -> None:
     print("| arm | N | 2-D silhouette (per motion) | full-space silhouette | mean distance within / between (ratio) "
           "| motions' means, share of the variance |")  # fmt: skip
     print("|---|---|---|---|---|---|")
-    for name, ps in (("(c) the motion set, the same motions and seeds", PC.subset_like(arms["c"].ps, arms["d"].ps)),
+    c = arms["c"].ps
+    for name, ps in (("(c) the motion set, the same motions and seeds", PC.subset_like(c, arms["d"].ps)),
                      ("(b) lambda 0", arms["b"].ps), ("(d) lambda 0.2", arms["d"].ps)):  # fmt: skip
         print(row(name, ps))
+    # arm (e), the paper's loss read literally, as far as it is built (its jobs' motions and seeds)
+    done, total, _ = builder.built_jobs("motions_adam")
+    if done:
+        e = dataset.load("motions_adam", split=None, cond="motion")
+        lab = PC.motion_labels(e)
+        if len(set(lab)) < 2 or len(lab) == len(set(lab)):
+            print(f"(e): {done} of {total} built, too few for the table (two motions, one with two seeds)")
+            return
+        print(row("(c) the motion set, the same motions and seeds as (e)", PC.subset_like(c, e)))
+        print(row(f"(e) lambda 0.02 inside Adam ({done} of {total} built)", e))
 
 if __name__ == "__main__":
     main()
