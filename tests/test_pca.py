@@ -240,6 +240,11 @@ def test_targets_pass_on_tight_clusters():
         for i, m in enumerate(ps.meta):
             m["seed"] = seeds[i % len(seeds)]
     assert {m["seed"] for m in PC.subset_like(c, a).meta} == {0, 1, 2}
+    # a partly built arm: only its own (motion, seed) pairs, not every seed of every motion it has
+    part = a.subset([i for i, m in enumerate(a.meta) if m["seed"] == 0 or PC.motion_labels(a)[i] == "walk"])
+    want = set(zip(PC.motion_labels(part), (m["seed"] for m in part.meta)))
+    got = PC.subset_like(c, part)
+    assert set(zip(PC.motion_labels(got), (m["seed"] for m in got.meta))) == want and len(got) == len(want) == 6
 
 
 def test_an_arm_that_groups_by_its_seeds_shows_it():

@@ -3,7 +3,10 @@ and seeds (arm (c)), arm (b) (``motions_ablation`` from ``base/tpose``, lambda 0
 (``motions_pull``, lambda 0.2) and, as far as it is built, arm (e) (``motions_adam``: the paper's
 lambda 0.02 inside Adam's loss), each arm after the motion set on exactly its own jobs' motions and seeds. Per arm: the 2-D silhouette by motion and per motion, the
 silhouette in the full weight space, the mean distance between two policies of one motion and of
-two motions, and the share of the variance the motions' means hold (``pca.variance_split``).
+two motions, the share of the variance the motions' means hold (``pca.variance_split``), and that
+share split in two: the actor's 28 output biases (the mean pose, which the CNP's re-centring sets
+per clip) hold some part of the variance and are almost all motion; the share without them is
+what the rest of the weights cluster by.
 Read in docs/training-notes.md (session 26: arm (d) built; session 28: arm (e)).
 
     python tools/arm_compare.py
@@ -26,9 +29,16 @@ def row(name: str, arm) -> str:
     d = PC.pairwise_distances(arm.theta)
     within = d[(la[:, None] == la[None]) & ~np.eye(len(la), dtype=bool)].mean()
     between = d[la[:, None] != la[None]].mean()
-    share = float(np.sum(PC.variance_split(arm, lab, 12).between_shares))
+    x = arm.theta.astype(float)
+
+    def share(cols):
+        return float(np.sum(PC.variance_split(x[:, cols], lab, 12).between_shares))
+
+    nb = arm.layout[-1][1][0]  # the output layer's bias, the last numbers of theta
+    bias_var = float(((x[:, -nb:] - x[:, -nb:].mean(0)) ** 2).sum() / ((x - x.mean(0)) ** 2).sum())
     return (f"| {name} | {len(arm)} | {PC.silhouette_score(p2, lab):.3f} ({per}) | {PC.silhouette_score(arm.theta, lab):.3f} "
-            f"| {within:.2f} / {between:.2f} ({between / within:.2f}) | {share:.3f} |")  # fmt: skip
+            f"| {within:.2f} / {between:.2f} ({between / within:.2f}) | {share(slice(None)):.3f} "
+            f"| {bias_var:.3f} | {share(slice(-nb, None)):.3f} / {share(slice(0, -nb)):.3f} |")  # fmt: skip
 
 
 def main() -> None:
@@ -39,8 +49,9 @@ def main() -> None:
     if missing:
         raise SystemExit(f"arm(s) {', '.join(missing)} not built: pdlib set build motions_ablation motions_pull")
     print("| arm | N | 2-D silhouette (per motion) | full-space silhouette | mean distance within / between (ratio) "
-          "| motions' means, share of the variance |")  # fmt: skip
-    print("|---|---|---|---|---|---|")
+          "| motions' means, share of the variance | output bias, share of the variance "
+          "| motions' share in the output bias / without it |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|")
     c = arms["c"].ps
     for name, ps in (("(c) the motion set, the same motions and seeds", PC.subset_like(c, arms["d"].ps)),
                      ("(b) lambda 0", arms["b"].ps), ("(d) lambda 0.2", arms["d"].ps)):  # fmt: skip
@@ -55,6 +66,28 @@ def main() -> None:
             return
         print(row("(c) the motion set, the same motions and seeds as (e)", PC.subset_like(c, e)))
         print(row(f"(e) lambda 0.02 inside Adam ({done} of {total} built)", e))
+        # what-if (an extrapolation, not a measurement): the whole motion set with its output biases'
+        # and its other weights' spread scaled as arm (e) scales them against the set's same jobs
+        nb = c.layout[-1][1][0]
+
+        def spread(ps):  # mean squared deviation from the mean: output bias, the rest
+            d = ps.theta.astype(float) - ps.theta.astype(float).mean(0)
+            return (d[:, -nb:] ** 2).sum() / len(d), (d[:, :-nb] ** 2).sum() / len(d)
+
+        (be, re_), (bc, rc) = spread(e), spread(PC.subset_like(c, e))
+        beta, alpha = np.sqrt(be / bc), np.sqrt(re_ / rc)
+        d = c.theta.astype(float) - c.theta.astype(float).mean(0)
+
+        def first12(x):
+            sv = np.linalg.svd(x, compute_uv=False) ** 2
+            return sv[:12].sum() / sv.sum()
+
+        scaled = d.copy()
+        scaled[:, -nb:] *= beta
+        scaled[:, :-nb] *= alpha
+        print(f"\nArm (e) against the set's same jobs: the output biases' spread x{beta:.2f}, the other weights' x{alpha:.2f}. "
+              f"The motion set ({len(c)} policies) scaled so: its first 12 components would hold {first12(scaled):.3f} "
+              f"of the variance (as it is: {first12(d):.3f}; an extrapolation from {len(e)} policies).")  # fmt: skip
 
 if __name__ == "__main__":
     main()

@@ -10,7 +10,7 @@ how far the pull got: ``2 k T`` (the pull holds the spread at its equilibrium on
 few units; at 0 it is a plain random walk) and the lambda that would give ``2 k T = 3`` within
 the same job.
 
-    python tools/cnp_pull.py motions              # also motions_ablation (its arm (b); arm (a) has no CNP), motions_pull
+    python tools/cnp_pull.py motions              # also motions_ablation (its arm (b); arm (a) has no CNP), motions_pull, motions_adam
 """
 
 from __future__ import annotations
@@ -39,8 +39,11 @@ def job_pull(log: Path, ppo: dict) -> dict:
     T = s[-1] * steps_per_sample  # optimizer steps of the job
     r = (at(s[-1]) / at(s[-1] / 2)) ** 2
     k = -math.log(r - 1) / T if 0 < r - 1 < 1 else float("nan")
-    k_pred = 2 * ppo["cnp_lambda"] * ppo["lr_actor"] if ppo.get("cnp_decoupled") else float("nan")  # lambda 0: 0
-    return dict(dist=d[-1], ratio=r, k=k, k_pred=k_pred, steps=T, two_kT=2 * k_pred * T,
+    # the decoupled step's rate; inside Adam (cnp_in_adam, motions_adam) the pull has no closed form:
+    # its 2 k T is then the measured rate's
+    in_adam = not ppo.get("cnp_decoupled", True)
+    k_pred = float("nan") if in_adam else 2 * ppo["cnp_lambda"] * ppo["lr_actor"]  # lambda 0: 0
+    return dict(dist=d[-1], ratio=r, k=k, k_pred=k_pred, steps=T, two_kT=2 * (k if in_adam else k_pred) * T, in_adam=in_adam,
                 lambda_for_3=3 / (2 * 2 * ppo["lr_actor"] * T))  # fmt: skip
 
 
@@ -71,8 +74,10 @@ def main(argv: list[str] | None = None) -> int:
         ks = [x["k"] for x in xs if x["k"] == x["k"]]
         head = (f"| {motion} | {len(xs)} | {min(x['dist'] for x in xs):.2f}-{max(x['dist'] for x in xs):.2f} | "
                 f"{med(x['ratio'] for x in xs):.3f} |")  # fmt: skip
-        print(f"{head} {med(ks):.2e} ({len(xs) - len(ks)} without slowdown) | {med(x['k_pred'] for x in xs):.1e} | "
-              f"{med(x['two_kT'] for x in xs):.2f} | {med(x['lambda_for_3'] for x in xs):.2f} |"
+        adam = all(x["in_adam"] for x in xs)
+        pred = "inside Adam (measured 2 k T)" if adam else f"{med(x['k_pred'] for x in xs):.1e}"
+        print(f"{head} {med(ks):.2e} ({len(xs) - len(ks)} without slowdown) | {pred} | "
+              f"{med(x['two_kT'] for x in xs):.2f} | {'' if adam else format(med(x['lambda_for_3'] for x in xs), '.2f')} |"
               if ks else f"{head} no slowdown | | | |")  # fmt: skip
     return 0
 

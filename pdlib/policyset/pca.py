@@ -414,9 +414,15 @@ def subset_motions(ps, keep: set[str], seeds: set | None = None):
 
 def subset_like(ps, ref):
     """The policies of ``ps`` of the motions of ``ref`` and, where both record them, its seeds: the
-    motion set on the ablation's terms (4 motions x seeds 0-2), so that a share compares like with like."""
+    motion set on the ablation's terms (4 motions x seeds 0-2), so that a share compares like with like.
+    With seeds, the (motion, seed) pairs of ``ref`` are matched, so that a partly built arm (seed 1 of
+    some motions only) is compared with exactly its own jobs."""
     seeds = {m.get("seed") for m in ref.meta} if ref.meta is not None else None
-    return subset_motions(ps, set(motion_labels(ref)), seeds)
+    sub = subset_motions(ps, set(motion_labels(ref)), seeds)
+    if seeds is None or None in seeds or sub.meta is None or any("seed" not in m for m in sub.meta):
+        return sub
+    pairs = set(zip(motion_labels(ref), (m["seed"] for m in ref.meta)))
+    return sub.subset([i for i, (mo, m) in enumerate(zip(motion_labels(sub), sub.meta)) if (mo, m["seed"]) in pairs])
 
 
 def _r3(x):
