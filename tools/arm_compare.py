@@ -1,7 +1,8 @@
 """Notebook 01's arms side by side on the ablation's terms: the motion set on the same motions
 and seeds (arm (c)), arm (b) (``motions_ablation`` from ``base/tpose``, lambda 0), arm (d)
 (``motions_pull``, lambda 0.2) and, as far as it is built, arm (e) (``motions_adam``: the paper's
-lambda 0.02 inside Adam's loss), each arm after the motion set on exactly its own jobs' motions and seeds. Per arm: the 2-D silhouette by motion and per motion, the
+lambda 0.02 inside Adam's loss), each arm after the motion set on exactly its own jobs' motions
+and seeds. Per arm: the 2-D silhouette by motion and per motion, the
 silhouette in the full weight space, the mean distance between two policies of one motion and of
 two motions, the share of the variance the motions' means hold (``pca.variance_split``), and that
 share split in two: the actor's 28 output biases (the mean pose, which the CNP's re-centring sets
@@ -20,6 +21,13 @@ from pdlib.figures.pca_figures import pca_data
 from pdlib.policyset import pca as PC
 
 
+def spread(x: np.ndarray, nb: int) -> tuple[float, float]:
+    """Sums of squared deviations from the mean of the last ``nb`` numbers of each row of ``x`` (the
+    output layer's bias) and of the rest."""
+    d = x - x.mean(0)
+    return float((d[:, -nb:] ** 2).sum()), float((d[:, :-nb] ** 2).sum())
+
+
 def row(name: str, arm) -> str:
     lab = PC.motion_labels(arm)
     p2 = PC.fit_pca(arm, 2).project(arm)
@@ -35,7 +43,8 @@ def row(name: str, arm) -> str:
         return float(np.sum(PC.variance_split(x[:, cols], lab, 12).between_shares))
 
     nb = arm.layout[-1][1][0]  # the output layer's bias, the last numbers of theta
-    bias_var = float(((x[:, -nb:] - x[:, -nb:].mean(0)) ** 2).sum() / ((x - x.mean(0)) ** 2).sum())
+    b, r = spread(x, nb)
+    bias_var = b / (b + r)
     return (f"| {name} | {len(arm)} | {PC.silhouette_score(p2, lab):.3f} ({per}) | {PC.silhouette_score(arm.theta, lab):.3f} "
             f"| {within:.2f} / {between:.2f} ({between / within:.2f}) | {share(slice(None)):.3f} "
             f"| {bias_var:.3f} | {share(slice(-nb, None)):.3f} / {share(slice(0, -nb)):.3f} |")  # fmt: skip
@@ -69,25 +78,18 @@ def main() -> None:
         # what-if (an extrapolation, not a measurement): the whole motion set with its output biases'
         # and its other weights' spread scaled as arm (e) scales them against the set's same jobs
         nb = c.layout[-1][1][0]
-
-        def spread(ps):  # mean squared deviation from the mean: output bias, the rest
-            d = ps.theta.astype(float) - ps.theta.astype(float).mean(0)
-            return (d[:, -nb:] ** 2).sum() / len(d), (d[:, :-nb] ** 2).sum() / len(d)
-
-        (be, re_), (bc, rc) = spread(e), spread(PC.subset_like(c, e))
-        beta, alpha = np.sqrt(be / bc), np.sqrt(re_ / rc)
+        same = PC.subset_like(c, e)
+        (be, re_), (bc, rc) = spread(e.theta.astype(float), nb), spread(same.theta.astype(float), nb)
+        # root mean square per policy: the two arms may differ in size
+        beta, alpha = np.sqrt(be / len(e) / (bc / len(same))), np.sqrt(re_ / len(e) / (rc / len(same)))
         d = c.theta.astype(float) - c.theta.astype(float).mean(0)
-
-        def first12(x):
-            sv = np.linalg.svd(x, compute_uv=False) ** 2
-            return sv[:12].sum() / sv.sum()
-
         scaled = d.copy()
         scaled[:, -nb:] *= beta
         scaled[:, :-nb] *= alpha
+        first12 = [float(PC.fit_pca(x).cumulative()[11]) for x in (scaled, d)]
         print(f"\nArm (e) against the set's same jobs: the output biases' spread x{beta:.2f}, the other weights' x{alpha:.2f}. "
-              f"The motion set ({len(c)} policies) scaled so: its first 12 components would hold {first12(scaled):.3f} "
-              f"of the variance (as it is: {first12(d):.3f}; an extrapolation from {len(e)} policies).")  # fmt: skip
+              f"The motion set ({len(c)} policies) scaled so: its first 12 components would hold {first12[0]:.3f} "
+              f"of the variance (as it is: {first12[1]:.3f}; an extrapolation from {len(e)} policies).")  # fmt: skip
 
 if __name__ == "__main__":
     main()

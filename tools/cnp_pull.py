@@ -41,8 +41,8 @@ def job_pull(log: Path, ppo: dict) -> dict:
     k = -math.log(r - 1) / T if 0 < r - 1 < 1 else float("nan")
     # the decoupled step's rate; inside Adam (cnp_in_adam, motions_adam) the pull has no closed form:
     # its 2 k T is then the measured rate's
-    in_adam = not ppo.get("cnp_decoupled", True)
-    k_pred = float("nan") if in_adam else 2 * ppo["cnp_lambda"] * ppo["lr_actor"]  # lambda 0: 0
+    in_adam = ppo.get("cnp_decoupled") is False
+    k_pred = 2 * ppo["cnp_lambda"] * ppo["lr_actor"] if ppo.get("cnp_decoupled") else float("nan")  # lambda 0: 0
     return dict(dist=d[-1], ratio=r, k=k, k_pred=k_pred, steps=T, two_kT=2 * (k if in_adam else k_pred) * T, in_adam=in_adam,
                 lambda_for_3=3 / (2 * 2 * ppo["lr_actor"] * T))  # fmt: skip
 
