@@ -228,6 +228,12 @@ def test_targets_pass_on_tight_clusters():
     rep = PC.check_targets(*_arms(), d)
     assert rep["silhouette, arm (d) (reported)"].value > rep["silhouette, arm (b) (reported)"].value
     assert rep["components reaching 80%, arm (d)"].passed is None and rep.passed
+    e = cluster_set((3,) * 4, spread=0.02, seed=5, names=["walk", "walk_fast", "punch", "kick"])
+    rep_e = PC.check_targets(*_arms(), arm_e=e)  # arm (e) without (d): reported alone, the targets unchanged
+    assert rep_e["silhouette, arm (e) (reported)"].value > rep["silhouette, arm (b) (reported)"].value
+    assert "between-motion variance share, arm (e)" in rep_e.table() and "arm (d)" not in rep_e.table()
+    assert [t.passed for t in rep_e.targets if t.passed is not None] == [
+        t.passed for t in PC.check_targets(*_arms()).targets if t.passed is not None]
     split = rep["between-motion variance share, motion set"]
     assert split.passed is None and split.value > 0.9 and "at most" in split.detail  # tight clusters
     # and on the arms' terms: the motion set's policies of the arms' 4 motions (no seeds recorded here)
@@ -392,16 +398,26 @@ def test_the_motion_set_with_its_ablation_and_pull_arms(monkeypatch, figdir):
         return dataclasses.replace(ps, meta=meta)
 
     monkeypatch.setattr(dataset, "load", load)
-    monkeypatch.setattr(F, "set_built", lambda name: name == "motions_pull")
+    monkeypatch.setattr(F, "set_built", lambda name: name == "motions_pull")  # motions_adam half built: not drawn
     monkeypatch.setattr(F, "ablation_arms_built", lambda: {"a"})  # arm (a) complete, (b) not: (a) alone
     data = F.pca_data("quick", "motions")
     assert list(data.arms) == ["c", "a", "d"] and "its ablation's arm (a) and" in data.source
+    assert "motions_adam" not in data.source
     monkeypatch.setattr(F, "ablation_arms_built", lambda: {"a", "b"})
     data = F.pca_data("quick", "motions")
     assert list(data.arms) == ["c", "a", "b", "d"] and "its ablation's arms (a, b) and motions_pull" in data.source
     assert all(m["cnp"] == "none" for m in data.arms["a"].ps.meta) and data.arms["d"].title.startswith("(d)")
     (path,) = reproduce.make("fig03", "quick")
     assert path.stat().st_size > 10_000
+    monkeypatch.setattr(F, "set_built", lambda name: name in ("motions_pull", "motions_adam"))
+    data = F.pca_data("quick", "motions")
+    assert list(data.arms) == ["c", "a", "b", "d", "e"] and data.source.count(" and motions_") == 2
+    assert "inside Adam" in data.arms["e"].title and data.arms["e"].cnp == "base/tpose"
+    (path,) = F.fig03_pca_clusters("quick", data)  # five panels: two rows of three
+    import matplotlib.image as mpimg
+
+    h, w = mpimg.imread(path).shape[:2]
+    assert 0.5 < h / w < 0.75, (h, w)
 
 
 def test_an_ablation_arm_is_built_when_every_job_of_it_is(monkeypatch):

@@ -68,13 +68,14 @@ def main() -> None:
     # arm (e), the paper's loss read literally, as far as it is built (its jobs' motions and seeds)
     done, total, _ = builder.built_jobs("motions_adam")
     if done:
-        e = dataset.load("motions_adam", split=None, cond="motion")
+        e = arms["e"].ps if "e" in arms else dataset.load("motions_adam", split=None, cond="motion")
         lab = PC.motion_labels(e)
         if len(set(lab)) < 2 or len(lab) == len(set(lab)):
             print(f"(e): {done} of {total} built, too few for the table (two motions, one with two seeds)")
-            return
+            done = 0
+    if done:
         print(row("(c) the motion set, the same motions and seeds as (e)", PC.subset_like(c, e)))
-        print(row(f"(e) lambda 0.02 inside Adam ({done} of {total} built)", e))
+        print(row("(e) lambda 0.02 inside Adam" + ("" if done == total else f" ({done} of {total} built)"), e))
         # what-if (an extrapolation, not a measurement): the whole motion set with its output biases'
         # and its other weights' spread scaled as arm (e) scales them against the set's same jobs
         nb = c.layout[-1][1][0]
@@ -90,6 +91,16 @@ def main() -> None:
         print(f"\nArm (e) against the set's same jobs: the output biases' spread x{beta:.2f}, the other weights' x{alpha:.2f}. "
               f"The motion set ({len(c)} policies) scaled so: its first 12 components would hold {first12[0]:.3f} "
               f"of the variance (as it is: {first12[1]:.3f}; an extrapolation from {len(e)} policies).")  # fmt: skip
+    # the paper min-max normalises every parameter over the set for its DM (Sec. 3.3): the PCA of the
+    # normalised weights, in case Fig. 5 was read on them
+    x = arms["c"].ps.theta.astype(float)
+    lo, hi = x.min(0), x.max(0)
+    mm = 2 * (x - lo) / np.where(hi > lo, hi - lo, 1.0) - 1
+    for what, y in (("as they are", x), ("each parameter min-max normalised to [-1, 1]", mm)):
+        p = PC.fit_pca(y)
+        print(f"\nThe motion set's weights {what}: the first 12 components hold {p.cumulative()[11]:.3f}, "
+              f"80 % at {p.components_for(0.8)} components")  # fmt: skip
+
 
 if __name__ == "__main__":
     main()

@@ -32,7 +32,7 @@ class Arm:
     """One group of policies drawn in its own PCA."""
 
     key: str
-    """short name: ``"c"``, ``"a"``, ``"b"`` (the ablation's arms), ``"d"`` (``motions_pull``),
+    """short name: ``"c"``, ``"a"``, ``"b"`` (the ablation's arms), ``"d"``, ``"e"`` (:data:`SET_ARMS`),
     ``"preview"``, ``"walk_morph"``"""
     title: str
     ps: object
@@ -88,6 +88,14 @@ def set_built(name: str) -> bool:
     done, total, _ = built_jobs(name)
     return done == total
 
+
+SET_ARMS = {
+    "d": ("motions_pull", "(d) T-pose start, lambda 0.2", "motions_pull (lambda 0.2)"),
+    "e": ("motions_adam", "(e) T-pose start, lambda 0.02 inside Adam", "motions_adam (the pull inside Adam)"),
+}
+"""arms not in the paper, each its own set, drawn once every job of it is built: ``{key: (set, title,
+words in the source line)}`` (docs/training-notes.md: (d) a pull that acts within a job, (e) the
+paper's loss read literally, its CNP term inside Adam's gradient)"""
 
 _ABLATION_ARM = {"a": lambda cnp, lam: cnp == "none", "b": lambda cnp, lam: cnp != "none" and lam == 0}
 """which jobs of ``motions_ablation`` make each arm: (a) random init (no CNP), (b) the CNP as the
@@ -155,16 +163,16 @@ def pca_data(profile: str | None = None, source: str = "auto") -> PCAData:
                 rows = [i for i, e in enumerate(ab.meta) if _ABLATION_ARM[key](e["cnp"], e["cnp_lambda"])]
                 if key in built and rows:
                     arms[key] = _set_arm(key, title, ab.subset(rows), cnp)
-        if set_built("motions_pull"):  # not in the paper: a pull that acts within a job (docs/training-notes.md)
-            arms["d"] = _set_arm("d", "(d) T-pose start, lambda 0.2", dataset.load("motions_pull", split=None, cond="motion"),
-                                 "base/tpose")  # fmt: skip
+        for key, (name, title, _) in SET_ARMS.items():  # not in the paper (SET_ARMS)
+            if set_built(name):
+                arms[key] = _set_arm(key, title, dataset.load(name, split=None, cond="motion"), "base/tpose")
         n = sum(len(x.ps) for x in arms.values())
         total = len(builder.load_spec("motions").jobs)
         src = "the motion set" + ("" if len(c) == total else f" ({len(c)} of {total} built)")
         abl = [k for k in "ab" if k in arms]
         src += (f" and its ablation's arm{'s' * (len(abl) > 1)} ({', '.join(abl)})" if abl
                 else " (no ablation arm complete yet)")  # fmt: skip
-        src += " and motions_pull (lambda 0.2)" if "d" in arms else ""
+        src += "".join(f" and {words}" for key, (_, _, words) in SET_ARMS.items() if key in arms)
         return PCAData(arms, False, f"{src}: {n} policies")
     base = P.shipped_policies_dir() / "base"
     wm = P.shipped_policies_dir() / "walk_morph"
@@ -266,9 +274,13 @@ def fig03_pca_clusters(profile: str, data: PCAData | None = None) -> list[Path]:
 
     data = data or pca_data(profile)
     arms = list(data.arms.values())
-    fig, axes = plt.subplots(1, len(arms), figsize=(5.2 * len(arms), 4.6), squeeze=False)
-    for ax, arm in zip(axes[0], arms):
+    cols = len(arms) if len(arms) <= 4 else 3  # five arms or more: rows of three
+    rows = -(-len(arms) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.6 * rows), squeeze=False)
+    for ax, arm in zip(axes.flat, arms):
         scatter_arm(ax, arm, extra=data.extra.get(arm.key, ()), seeds=arm.key == "a")
+    for ax in axes.flat[len(arms):]:
+        ax.axis("off")
     what = "cf. paper Fig. 3" if not data.preview else "NOT paper Fig. 3's data"
     fig.suptitle(f"2-D PCA of policy weights, coloured by motion ({what})\n{data.source}", fontsize=10,
                  color="firebrick" if data.preview else "k")  # fmt: skip
@@ -377,6 +389,6 @@ def measured_line() -> str:
     else the preview's numbers."""
     if set_built("motions"):
         d = pca_data("full", "motions")
-        rep = PC.check_targets(d.arms["c"].ps, *(getattr(d.arms.get(k), "ps", None) for k in "abd"))
+        rep = PC.check_targets(d.arms["c"].ps, *(getattr(d.arms.get(k), "ps", None) for k in "abde"))
         return "; ".join(" ".join(t.line().split()) for t in rep.targets)
     return "; ".join(summary_lines(pca_data("full", "preview")))

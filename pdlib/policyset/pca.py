@@ -443,15 +443,16 @@ def _silhouette_2d(ps, by: str = "motion") -> float | None:
     return silhouette_score(fit_pca(ps, 2).project(ps), lab)
 
 
-def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, *, min_silhouette: float = 0.5, min_gain: float = 0.3,
-                  n_components: int = 12, min_variance: float = 0.8, min_learnt: int = 6,
+def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, arm_e=None, *, min_silhouette: float = 0.5,
+                  min_gain: float = 0.3, n_components: int = 12, min_variance: float = 0.8, min_learnt: int = 6,
                   max_fall_rate: float = 0.2, max_tracking_error: float = 0.10) -> TargetReport:  # fmt: skip
     """The targets of issue 18 from the sets themselves (each PCA fitted on its own arm):
 
     * the silhouette of the motion labels in the 2-D PCA of ``motion_set`` (arm (c)) >= 0.5;
     * on the motions of ``arm_a`` (random init, lambda 0), arm (c) restricted to them beats
-      arm (a)'s silhouette by >= 0.3; arm (b) (T-pose start, lambda 0) reported beside, and arm
-      (d) (the T-pose start with a pull that acts within a job, not in the paper) where given;
+      arm (a)'s silhouette by >= 0.3; arm (b) (T-pose start, lambda 0) reported beside, and arms
+      (d) (the T-pose start with a pull that acts within a job) and (e) (the CNP term inside Adam's
+      loss), neither in the paper, where given;
     * arm (a)'s silhouette by seed (reported: its random start is drawn from the seed, so one
       seed's motions share it);
     * the first 12 components of the motion set hold >= 80 % of its variance, and the number of
@@ -478,7 +479,7 @@ def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, *, min_silhoue
                         + (f"; (c) on (a)'s seeds alone {_r3(sil_like)} on {len(like)}" if sil_like is not None else "")))
     else:
         t.append(Target("silhouette gain over arm (a), same motions", None, f">= {min_gain}", None, "arm (a) not given"))
-    for key, arm in (("b", arm_b), ("d", arm_d)):
+    for key, arm in (("b", arm_b), ("d", arm_d), ("e", arm_e)):
         if arm is not None:
             t.append(Target(f"silhouette, arm ({key}) (reported)", _silhouette_2d(arm), "reported", None,
                             f"{len(arm)} policies"))
@@ -492,15 +493,16 @@ def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, *, min_silhoue
     t.append(Target(f"variance in the first {n_components} components", var, f">= {min_variance:.0%}",
                     None if var is None else var >= min_variance,
                     f"N = {len(motion_set)}" + (" (too few policies to measure)" if var is None else "")))
-    for name, arm in (("motion set", motion_set), ("arm (a)", arm_a), ("arm (b)", arm_b), ("arm (d)", arm_d)):
+    for name, arm in (("motion set", motion_set), ("arm (a)", arm_a), ("arm (b)", arm_b), ("arm (d)", arm_d),
+                      ("arm (e)", arm_e)):
         if arm is not None and len(arm) >= 2:
             c = fit_pca(arm).components_for(min_variance)
             t.append(Target(f"components reaching {min_variance:.0%}, {name}", c, "reported", None,
                             f"of at most {min(len(arm), arm.dim) - 1} (N = {len(arm)})"))
-    ref = next((arm for arm in (arm_a, arm_b, arm_d) if arm is not None), None)
+    ref = next((arm for arm in (arm_a, arm_b, arm_d, arm_e) if arm is not None), None)
     same = subset_like(motion_set, ref) if ref is not None else None  # the arms' motions and seeds
     for name, arm in (("motion set", motion_set), ("(c), the arms' motions and seeds", same), ("arm (a)", arm_a),
-                      ("arm (b)", arm_b), ("arm (d)", arm_d)):  # fmt: skip
+                      ("arm (b)", arm_b), ("arm (d)", arm_d), ("arm (e)", arm_e)):  # fmt: skip
         mot = motion_labels(arm) if arm is not None and len(arm) >= 2 else []
         if len(set(mot)) >= 2 and len(mot) > len(set(mot)):  # two motions, one of them with seeds to spread
             vs = variance_split(arm, mot, n_components)
