@@ -25,7 +25,9 @@ Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et 
 * what the ablation separates: (a) random start, no pull; (b) T-pose start, no pull; (c) the
   paper's T-pose start with the pull; and, not in the paper, (d) the same start with a pull ten
   times stronger (`motions_pull`, lambda 0.2): at lambda 0.02 the pull has barely begun to act
-  within one training (docs/training-notes.md, session 18).
+  within one training (docs/training-notes.md, session 18); and (e) the paper's loss read
+  literally, `lambda = 0.02` inside the loss that Adam normalises (`motions_adam`), where pdlib's
+  default applies the pull as a decoupled step beside Adam's.
 
 **Time on a laptop CPU:** `quick` under a minute (the preview data, a 0.5 s video; 30 s measured
 on a busy 2-core machine); `full` about 1-2 minutes (all the data there is, 3 s videos; 72 s
@@ -37,7 +39,7 @@ components account for 80 % of the variation" (Fig. 5).
 
 **Which data this notebook shows.** The motion set (`pdlib/data/sets/motions.toml`: walk,
 walk_slow, walk_fast, run, punch, kick, crawl, jump x 5 seeds from the T-pose CNP) and its ablation
-(`motions_ablation.toml`, and `motions_pull.toml` for arm (d)). The motion set is built and
+(`motions_ablation.toml`, `motions_pull.toml` for arm (d), `motions_adam.toml` for arm (e)). The motion set is built and
 shipped (40 policies); each arm of the ablation is drawn once all its jobs are built (arm (a) first). The `full` profile
 draws the motion set; a checkout where it is not complete (and always `quick`) draws instead a
 **preview** made of shipped policies (the base policies trained from the T-pose CNP, and walks
@@ -120,7 +122,8 @@ md(r"""
 ## 2. The data
 
 `pdlib.figures.pca_figures.pca_data` picks the arms: with the motion set built, arm (c) (the set
-itself) and, if built, arms (a) and (b) of `motions_ablation` and (d) of `motions_pull`; otherwise the preview. Each arm
+itself) and, if built, arms (a) and (b) of `motions_ablation`, (d) of `motions_pull` and (e) of `motions_adam`;
+otherwise the preview. Each arm
 gets its own PCA (`pdlib.policyset.pca.fit_pca`, the same PCA the motion-combination model's
 condition uses). The table gives every motion's 256-rollout evaluation from the manifest (or
 from the policy files in the preview); a motion whose median fall rate is above 20 % is marked
@@ -182,8 +185,8 @@ md(r"""
 ## 5. The targets
 
 `pdlib.policyset.pca.check_targets` computes the issue's targets from the sets: silhouette of the
-motion set's labels in 2-D >= 0.5 and >= 0.3 above arm (a) on the same motions (arms (b) and (d)
-reported); 12 components >= 80 % of the variance (and how many reach 80 % on each arm); at least
+motion set's labels in 2-D >= 0.5 and >= 0.3 above arm (a) on the same motions (arms (b), (d) and
+(e) reported); 12 components >= 80 % of the variance (and how many reach 80 % on each arm); at least
 6 motions learnt (median falls <= 20 %). On the preview these numbers are computed by the same
 code but are **not** the targets' data.
 
@@ -199,7 +202,7 @@ silhouette by motion, which shows whether its policies sit by where they started
 """)
 code(r"""
 c = data.arms.get("c", data.arms["preview"] if data.preview else None)
-report = PC.check_targets(c.ps, *(getattr(data.arms.get(k), "ps", None) for k in "abd"), min_learnt=6)
+report = PC.check_targets(c.ps, *(getattr(data.arms.get(k), "ps", None) for k in "abde"), min_learnt=6)
 print(("PREVIEW, not the motion set: " if data.preview else "") + ("all measured targets pass" if report.passed else "not all targets pass"))
 print(report.table())
 """)
