@@ -255,7 +255,9 @@ slowed (`python tools/cnp_pull.py motions`: `2 lambda lr T` = 0.31 at lambda 0.0
 units would hold the spread at the pull's equilibrium). Arm (d), lambda 0.2, is the test: its
 runs end about 0.7 of the motion set's distance from the CNP, and their distance grows by 1.42
 from half the run to its end where a random walk's grows by 2 (`python tools/cnp_pull.py
-motions_pull`).
+motions_pull`). Arm (e), the paper's lambda 0.02 inside Adam's loss, holds them closest: its runs
+end 1.4-1.6 from their anchor, about a quarter of the motion set's, growing by 1.2 over the second
+half, the pull near its equilibrium (`python tools/cnp_pull.py motions_adam`).
 """)
 code(r"""
 (path,) = reproduce.make("cnp_distance", PROFILE)
@@ -292,6 +294,13 @@ md(r"""
   the motions' means hold (Section 5), so in all of weight space its clusters are a little tighter;
   in 2-D its walks and fast walks merge, and most of them no longer imitate their clip (their
   manifest's DTW). A pull strong enough to act within a run is not the way to the paper's 80 %.
+* Arm (e), the paper's loss read literally (lambda 0.02 inside Adam's loss), holds the weights
+  other than the mean pose at a quarter of the motion set's spread: its motions' means hold 0.79
+  of its variance (the motion set on the same jobs: 0.56) and 4 components reach 80 % where the
+  other arms need 7, the kind of set the paper's Fig. 5 describes (`python tools/arm_compare.py`).
+  It pays in imitation: its walks and fast walks fall in 39-96 % of rollouts and cover 0.09-0.48
+  m/s where their clips go 0.98-1.28 (Section 2's table; the speeds: `pdlib set status
+  motions_adam`), and in 2-D the two merge. The pull that packs the weights stops the walk.
 * The preview (the quick profile) shows something the paper does not: walks on five bodies
   from one CNP do not separate by body in 2-D; the seed matters as much.
 
