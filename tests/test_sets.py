@@ -281,10 +281,12 @@ def test_the_next_sets_specs_parse_into_the_jobs_their_issues_ask_for():
     assert {(j.cnp, j.cnp_lambda, dict(j.train).get("cnp_in_adam")) for j in adam.jobs} == {("base/tpose", 0.02, True)}
     assert sorted((j.motion, j.seed) for j in adam.jobs) == sorted((j.motion, j.seed) for j in pull.jobs)
     assert adam.jobs[0].samples == mot.jobs[0].samples and "--cnp-in-adam" in adam.jobs[0].argv("run")
-    weak = sets.load_spec("motions_adam_weak")  # its scout: the walk at a tenth of the pull, else the same
-    assert [(j.motion, j.seed, j.cnp, j.cnp_lambda) for j in weak.jobs] == [("walk", s, "base/tpose", 0.002) for s in (0, 1)]
-    same = {j.seed: j for j in adam.jobs if j.motion == "walk"}
-    assert all(dict(j.train) == dict(same[j.seed].train) and j.samples == same[j.seed].samples for j in weak.jobs)
+    weak = sets.load_spec("motions_adam_weak")  # arm (e)'s jobs at a tenth of the pull, else the same
+    assert {(j.cnp, j.cnp_lambda) for j in weak.jobs} == {("base/tpose", 0.002)}
+    same = {(j.motion, j.seed): j for j in adam.jobs}
+    assert sorted((j.motion, j.seed) for j in weak.jobs) == sorted(same)
+    assert all(dict(j.train) == dict(same[j.motion, j.seed].train) and j.samples == same[j.motion, j.seed].samples
+               for j in weak.jobs)  # fmt: skip
     ft = sets.load_spec("walk_fast_ft")  # Figs. 22-23: the fast walk with the walk as its CNP
     assert len(ft.jobs) == 4 and {(j.motion, j.body, j.cnp) for j in ft.jobs} == {("walk_fast", "A", "base/walk")}
     fs = sets.load_spec("walk_fast_from_set")  # the same, from the motion set's own walk (Figs. 16, 22)
