@@ -93,10 +93,12 @@ def main() -> None:
               f"of the variance (as it is: {first12[1]:.3f}; an extrapolation from {len(e)} policies).")  # fmt: skip
     # the paper min-max normalises every parameter over the set for its DM (Sec. 3.3): the PCA of the
     # normalised weights, in case Fig. 5 was read on them
-    x = arms["c"].ps.theta.astype(float)
-    lo, hi = x.min(0), x.max(0)
-    mm = 2 * (x - lo) / np.where(hi > lo, hi - lo, 1.0) - 1
-    for what, y in (("as they are", x), ("each parameter min-max normalised to [-1, 1]", mm)):
+    from pdlib.diffusion.tokens import LayerTokenizer, MinMaxNormalizer
+
+    ms = arms["c"].ps
+    tok = LayerTokenizer(ms.layout)
+    mm = MinMaxNormalizer("param").fit(ms.theta, tok).normalize(ms.theta).numpy()
+    for what, y in (("as they are", ms.theta.astype(float)), ("each parameter min-max normalised to [-1, 1]", mm)):
         p = PC.fit_pca(y)
         print(f"\nThe motion set's weights {what}: the first 12 components hold {p.cumulative()[11]:.3f}, "
               f"80 % at {p.components_for(0.8)} components")  # fmt: skip
