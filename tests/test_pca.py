@@ -225,15 +225,17 @@ def test_targets_pass_on_tight_clusters():
     with pytest.raises(KeyError):
         rep["silhouette, arm (d) (reported)"]
     d = cluster_set((3,) * 4, spread=0.05, seed=4, names=["walk", "walk_fast", "punch", "kick"])
-    rep = PC.check_targets(*_arms(), d)
+    rep = PC.check_targets(*_arms(), others={"d": d})
     assert rep["silhouette, arm (d) (reported)"].value > rep["silhouette, arm (b) (reported)"].value
     assert rep["components reaching 80%, arm (d)"].passed is None and rep.passed
     e = cluster_set((3,) * 4, spread=0.02, seed=5, names=["walk", "walk_fast", "punch", "kick"])
-    rep_e = PC.check_targets(*_arms(), arm_e=e)  # arm (e) without (d): reported alone, the targets unchanged
+    rep_e = PC.check_targets(*_arms(), others={"e": e, "f": None})  # (e) without (d): reported alone, targets unchanged
     assert rep_e["silhouette, arm (e) (reported)"].value > rep["silhouette, arm (b) (reported)"].value
     assert "between-motion variance share, arm (e)" in rep_e.table() and "arm (d)" not in rep_e.table()
     assert [t.passed for t in rep_e.targets if t.passed is not None] == [
         t.passed for t in PC.check_targets(*_arms()).targets if t.passed is not None]
+    with pytest.raises(ValueError, match="own"):  # (a) is the gain's reference, not a reported arm
+        PC.check_targets(*_arms(), others={"a": e})
     split = rep["between-motion variance share, motion set"]
     assert split.passed is None and split.value > 0.9 and "at most" in split.detail  # tight clusters
     # and on the arms' terms: the motion set's policies of the arms' 4 motions (no seeds recorded here)

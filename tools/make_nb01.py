@@ -201,8 +201,7 @@ Arm (a)'s random start is drawn from the job's seed, so the four motions of one 
 silhouette by motion, which shows whether its policies sit by where they started.
 """)
 code(r"""
-c = data.arms.get("c", data.arms["preview"] if data.preview else None)
-report = PC.check_targets(c.ps, *(getattr(data.arms.get(k), "ps", None) for k in "abde"), min_learnt=6)
+report = data.targets(min_learnt=6)
 print(("PREVIEW, not the motion set: " if data.preview else "") + ("all measured targets pass" if report.passed else "not all targets pass"))
 print(report.table())
 """)

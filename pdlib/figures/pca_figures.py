@@ -32,7 +32,7 @@ class Arm:
     """One group of policies drawn in its own PCA."""
 
     key: str
-    """short name: ``"c"``, ``"a"``, ``"b"`` (the ablation's arms), ``"d"``, ``"e"`` (:data:`SET_ARMS`),
+    """short name: ``"c"``, ``"a"``, ``"b"`` (the ablation's arms), a key of :data:`SET_ARMS`,
     ``"preview"``, ``"walk_morph"``"""
     title: str
     ps: object
@@ -62,6 +62,14 @@ class PCAData:
     """one line naming the data, used in every title"""
     extra: dict = field(default_factory=dict)
     """``{arm key: [(name, theta (D,), path)]}``: policies projected onto an arm's components, not fitted"""
+
+    def targets(self, **kw):
+        """Issue 18's targets (:func:`pdlib.policyset.pca.check_targets`) of the motion set's arms:
+        (c) against (a), (b) and every built arm of :data:`SET_ARMS` reported beside; on the preview,
+        the same code on the shipped policies (not the targets' data)."""
+        ps = {k: a.ps for k, a in self.arms.items()}
+        return PC.check_targets(ps.get("c", ps.get("preview")), ps.get("a"), ps.get("b"),
+                                others={k: ps[k] for k in SET_ARMS if k in ps}, **kw)  # fmt: skip
 
 
 def _cnp_name(v) -> str | None:
@@ -388,7 +396,6 @@ def measured_line() -> str:
     """What ``figures/README.md`` says under Figs. 3 and 5: the targets when the set is built,
     else the preview's numbers."""
     if set_built("motions"):
-        d = pca_data("full", "motions")
-        rep = PC.check_targets(d.arms["c"].ps, *(getattr(d.arms.get(k), "ps", None) for k in "abde"))
+        rep = pca_data("full", "motions").targets()
         return "; ".join(" ".join(t.line().split()) for t in rep.targets)
     return "; ".join(summary_lines(pca_data("full", "preview")))

@@ -443,16 +443,17 @@ def _silhouette_2d(ps, by: str = "motion") -> float | None:
     return silhouette_score(fit_pca(ps, 2).project(ps), lab)
 
 
-def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, arm_e=None, *, min_silhouette: float = 0.5,
+def check_targets(motion_set, arm_a=None, arm_b=None, *, others=None, min_silhouette: float = 0.5,
                   min_gain: float = 0.3, n_components: int = 12, min_variance: float = 0.8, min_learnt: int = 6,
                   max_fall_rate: float = 0.2, max_tracking_error: float = 0.10) -> TargetReport:  # fmt: skip
     """The targets of issue 18 from the sets themselves (each PCA fitted on its own arm):
 
     * the silhouette of the motion labels in the 2-D PCA of ``motion_set`` (arm (c)) >= 0.5;
     * on the motions of ``arm_a`` (random init, lambda 0), arm (c) restricted to them beats
-      arm (a)'s silhouette by >= 0.3; arm (b) (T-pose start, lambda 0) reported beside, and arms
-      (d) (the T-pose start with a pull that acts within a job) and (e) (the CNP term inside Adam's
-      loss), neither in the paper, where given;
+      arm (a)'s silhouette by >= 0.3; arm (b) (T-pose start, lambda 0) reported beside, and the
+      arms of ``others`` (a mapping of short names to sets, e.g. ``{"d": ..., "e": ...}``: arms not
+      in the paper, such as a pull that acts within a job or the CNP term inside Adam's loss),
+      each reported the same way and never a target;
     * arm (a)'s silhouette by seed (reported: its random start is drawn from the seed, so one
       seed's motions share it);
     * the first 12 components of the motion set hold >= 80 % of its variance, and the number of
@@ -462,6 +463,11 @@ def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, arm_e=None, *,
       (:func:`variance_split`; reported);
     * at least 6 motions learnt (:func:`motion_quality`).
     """
+    others = {k: v for k, v in (others or {}).items() if v is not None}
+    extra = {"b": arm_b} if arm_b is not None else {}
+    extra.update(others)  # every arm beyond (a), reported: (b) and the ones not in the paper
+    if "a" in extra or "c" in extra:
+        raise ValueError("check_targets: arms (a) and (c) are arguments of their own, not in others")
     t = []
     sil_c = _silhouette_2d(motion_set)
     t.append(Target("silhouette, motion set, 2-D PCA", sil_c, f">= {min_silhouette}",
@@ -479,7 +485,7 @@ def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, arm_e=None, *,
                         + (f"; (c) on (a)'s seeds alone {_r3(sil_like)} on {len(like)}" if sil_like is not None else "")))
     else:
         t.append(Target("silhouette gain over arm (a), same motions", None, f">= {min_gain}", None, "arm (a) not given"))
-    for key, arm in (("b", arm_b), ("d", arm_d), ("e", arm_e)):
+    for key, arm in extra.items():
         if arm is not None:
             t.append(Target(f"silhouette, arm ({key}) (reported)", _silhouette_2d(arm), "reported", None,
                             f"{len(arm)} policies"))
@@ -493,16 +499,15 @@ def check_targets(motion_set, arm_a=None, arm_b=None, arm_d=None, arm_e=None, *,
     t.append(Target(f"variance in the first {n_components} components", var, f">= {min_variance:.0%}",
                     None if var is None else var >= min_variance,
                     f"N = {len(motion_set)}" + (" (too few policies to measure)" if var is None else "")))
-    for name, arm in (("motion set", motion_set), ("arm (a)", arm_a), ("arm (b)", arm_b), ("arm (d)", arm_d),
-                      ("arm (e)", arm_e)):
+    named = [("arm (a)", arm_a)] + [(f"arm ({k})", v) for k, v in extra.items()]
+    for name, arm in [("motion set", motion_set)] + named:
         if arm is not None and len(arm) >= 2:
             c = fit_pca(arm).components_for(min_variance)
             t.append(Target(f"components reaching {min_variance:.0%}, {name}", c, "reported", None,
                             f"of at most {min(len(arm), arm.dim) - 1} (N = {len(arm)})"))
-    ref = next((arm for arm in (arm_a, arm_b, arm_d, arm_e) if arm is not None), None)
+    ref = next((arm for _, arm in named if arm is not None), None)
     same = subset_like(motion_set, ref) if ref is not None else None  # the arms' motions and seeds
-    for name, arm in (("motion set", motion_set), ("(c), the arms' motions and seeds", same), ("arm (a)", arm_a),
-                      ("arm (b)", arm_b), ("arm (d)", arm_d), ("arm (e)", arm_e)):  # fmt: skip
+    for name, arm in [("motion set", motion_set), ("(c), the arms' motions and seeds", same)] + named:
         mot = motion_labels(arm) if arm is not None and len(arm) >= 2 else []
         if len(set(mot)) >= 2 and len(mot) > len(set(mot)):  # two motions, one of them with seeds to spread
             vs = variance_split(arm, mot, n_components)
