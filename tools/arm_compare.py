@@ -1,7 +1,8 @@
 """Notebook 01's arms side by side on the ablation's terms: the motion set on the same motions
 and seeds (arm (c)), arm (b) (``motions_ablation`` from ``base/tpose``, lambda 0), arm (d)
-(``motions_pull``, lambda 0.2) and, as far as it is built, arm (e) (``motions_adam``: the paper's
-lambda 0.02 inside Adam's loss), each arm after the motion set on exactly its own jobs' motions
+(``motions_pull``, lambda 0.2) and, each as far as it is built, the other arms of ``SET_ARMS`` ((e)
+``motions_adam``: the paper's lambda 0.02 inside Adam's loss; (f) ``motions_adam_weak``: 0.002 inside
+Adam), each arm after the motion set on exactly its own jobs' motions
 and seeds. Per arm: the 2-D silhouette by motion and per motion, the
 silhouette in the full weight space, the mean distance between two policies of one motion and of
 two motions, the share of the variance the motions' means hold (``pca.variance_split``), and that
@@ -17,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pdlib.figures.pca_figures import pca_data
+from pdlib.figures.pca_figures import SET_ARMS, pca_data
 from pdlib.policyset import pca as PC
 
 
@@ -50,8 +51,59 @@ def row(name: str, arm) -> str:
             f"| {bias_var:.3f} | {share(slice(-nb, None)):.3f} / {share(slice(0, -nb)):.3f} |")  # fmt: skip
 
 
-def main() -> None:
+def set_arm(key: str, name: str, title: str, arms: dict, c) -> None:
+    """The rows of one arm of SET_ARMS (its jobs as far as built, and the motion set on them) and the
+    what-if of the whole motion set scaled as that arm scales its weights' spread."""
     from pdlib.policyset import builder, dataset
+
+    done, total, _ = builder.built_jobs(name)
+    if not done:
+        return
+    e = arms[key].ps if key in arms else dataset.load(name, split=None, cond="motion")
+    lab = PC.motion_labels(e)
+    if len(set(lab)) < 2 or len(lab) == len(set(lab)):
+        print(f"({key}): {done} of {total} built, too few for the table (two motions, one with two seeds)")
+        return
+    same = PC.subset_like(c, e)
+    print(row(f"(c) the motion set, the same motions and seeds as ({key})", same))
+    print(row(title + ("" if done == total else f" ({done} of {total} built)"), e))
+    # what-if (an extrapolation, not a measurement): the whole motion set with its output biases'
+    # and its other weights' spread scaled as the arm scales them against the set's same jobs
+    nb = c.layout[-1][1][0]
+    (be, re_), (bc, rc) = spread(e.theta.astype(float), nb), spread(same.theta.astype(float), nb)
+    # root mean square per policy: the two arms may differ in size
+    beta, alpha = np.sqrt(be / len(e) / (bc / len(same))), np.sqrt(re_ / len(e) / (rc / len(same)))
+    d = c.theta.astype(float) - c.theta.astype(float).mean(0)
+    first12 = [held(d, nb, beta, alpha), held(d, nb, 1.0, 1.0)]
+    need = alpha_for(d, nb, beta, 0.8)
+    print(f"\nArm ({key}) against the set's same jobs: the output biases' spread x{beta:.2f}, the other weights' "
+          f"x{alpha:.2f}. The motion set ({len(c)} policies) scaled so: its first 12 components would hold "
+          f"{first12[0]:.3f} of the variance (as it is: {first12[1]:.3f}; an extrapolation from {len(e)} policies); "
+          f"80 % would need the other weights' spread x{need:.2f} at that bias spread.\n")
+
+
+def held(d: np.ndarray, nb: int, beta: float, alpha: float, k: int = 12) -> float:
+    """The share of the first ``k`` components of the centred weights ``d`` with the output biases
+    (the last ``nb`` columns) scaled by ``beta`` and the other weights by ``alpha``."""
+    x = d.copy()
+    x[:, -nb:] *= beta
+    x[:, :-nb] *= alpha
+    return float(PC.fit_pca(x).cumulative()[k - 1])
+
+
+def alpha_for(d: np.ndarray, nb: int, beta: float, share: float) -> float:
+    """The largest scale of the other weights at which the first 12 components hold ``share``
+    (bisection: a smaller scale gives the biases, almost all motion, more of the variance)."""
+    lo, hi = 0.0, 1.0
+    if held(d, nb, beta, hi) >= share:
+        return hi
+    for _ in range(30):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if held(d, nb, beta, mid) >= share else (lo, mid)
+    return lo
+
+
+def main() -> None:
 
     arms = pca_data("full", source="motions").arms  # the arms as Figs. 3 and 5 draw them
     missing = [k for k in "bd" if k not in arms]
@@ -65,32 +117,9 @@ def main() -> None:
     for name, ps in (("(c) the motion set, the same motions and seeds", PC.subset_like(c, arms["d"].ps)),
                      ("(b) lambda 0", arms["b"].ps), ("(d) lambda 0.2", arms["d"].ps)):  # fmt: skip
         print(row(name, ps))
-    # arm (e), the paper's loss read literally, as far as it is built (its jobs' motions and seeds)
-    done, total, _ = builder.built_jobs("motions_adam")
-    if done:
-        e = arms["e"].ps if "e" in arms else dataset.load("motions_adam", split=None, cond="motion")
-        lab = PC.motion_labels(e)
-        if len(set(lab)) < 2 or len(lab) == len(set(lab)):
-            print(f"(e): {done} of {total} built, too few for the table (two motions, one with two seeds)")
-            done = 0
-    if done:
-        print(row("(c) the motion set, the same motions and seeds as (e)", PC.subset_like(c, e)))
-        print(row("(e) lambda 0.02 inside Adam" + ("" if done == total else f" ({done} of {total} built)"), e))
-        # what-if (an extrapolation, not a measurement): the whole motion set with its output biases'
-        # and its other weights' spread scaled as arm (e) scales them against the set's same jobs
-        nb = c.layout[-1][1][0]
-        same = PC.subset_like(c, e)
-        (be, re_), (bc, rc) = spread(e.theta.astype(float), nb), spread(same.theta.astype(float), nb)
-        # root mean square per policy: the two arms may differ in size
-        beta, alpha = np.sqrt(be / len(e) / (bc / len(same))), np.sqrt(re_ / len(e) / (rc / len(same)))
-        d = c.theta.astype(float) - c.theta.astype(float).mean(0)
-        scaled = d.copy()
-        scaled[:, -nb:] *= beta
-        scaled[:, :-nb] *= alpha
-        first12 = [float(PC.fit_pca(x).cumulative()[11]) for x in (scaled, d)]
-        print(f"\nArm (e) against the set's same jobs: the output biases' spread x{beta:.2f}, the other weights' x{alpha:.2f}. "
-              f"The motion set ({len(c)} policies) scaled so: its first 12 components would hold {first12[0]:.3f} "
-              f"of the variance (as it is: {first12[1]:.3f}; an extrapolation from {len(e)} policies).")  # fmt: skip
+    for key, (name, title, _) in SET_ARMS.items():  # (e), (f), ...: each as far as it is built
+        if key != "d":
+            set_arm(key, name, title, arms, c)
     # the paper min-max normalises every parameter over the set for its DM (Sec. 3.3): the PCA of the
     # normalised weights, in case Fig. 5 was read on them
     from pdlib.diffusion.tokens import LayerTokenizer, MinMaxNormalizer

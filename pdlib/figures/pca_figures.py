@@ -100,10 +100,11 @@ def set_built(name: str) -> bool:
 SET_ARMS = {
     "d": ("motions_pull", "(d) T-pose start, lambda 0.2", "motions_pull (lambda 0.2)"),
     "e": ("motions_adam", "(e) T-pose start, lambda 0.02 inside Adam", "motions_adam (the pull inside Adam)"),
+    "f": ("motions_adam_weak", "(f) T-pose start, lambda 0.002 inside Adam", "motions_adam_weak (a tenth of it)"),
 }
 """arms not in the paper, each its own set, drawn once every job of it is built: ``{key: (set, title,
 words in the source line)}`` (docs/training-notes.md: (d) a pull that acts within a job, (e) the
-paper's loss read literally, its CNP term inside Adam's gradient)"""
+paper's loss read literally, its CNP term inside Adam's gradient, (f) the same at a tenth of (e)'s lambda)"""
 
 _ABLATION_ARM = {"a": lambda cnp, lam: cnp == "none", "b": lambda cnp, lam: cnp != "none" and lam == 0}
 """which jobs of ``motions_ablation`` make each arm: (a) random init (no CNP), (b) the CNP as the
