@@ -274,6 +274,20 @@ def scatter_arm(ax, arm: Arm, pcs=(0, 1), extra=(), highlight: int | None = None
     return ax
 
 
+def _panels(n: int, width: float, height: float):
+    """A figure of ``n`` panels of ``width`` x ``height`` inches: one row up to four, else rows of
+    three; the unused cells off. Returns (figure, the ``n`` axes in order)."""
+    import matplotlib.pyplot as plt
+
+    n = max(n, 1)
+    cols = n if n <= 4 else 3
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.axis("off")
+    return fig, list(axes.flat[:n])
+
+
 def fig03_pca_clusters(profile: str, data: PCAData | None = None) -> list[Path]:
     """Paper Fig. 3: the first two principal components of every arm's policies, coloured by
     motion, in ``figures/fig03_pca_clusters.png``; the title names the data (preview or the set)."""
@@ -283,13 +297,9 @@ def fig03_pca_clusters(profile: str, data: PCAData | None = None) -> list[Path]:
 
     data = data or pca_data(profile)
     arms = list(data.arms.values())
-    cols = len(arms) if len(arms) <= 4 else 3  # five arms or more: rows of three
-    rows = -(-len(arms) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.6 * rows), squeeze=False)
-    for ax, arm in zip(axes.flat, arms):
+    fig, axes = _panels(len(arms), 5.2, 4.6)
+    for ax, arm in zip(axes, arms):
         scatter_arm(ax, arm, extra=data.extra.get(arm.key, ()), seeds=arm.key == "a")
-    for ax in axes.flat[len(arms):]:
-        ax.axis("off")
     what = "cf. paper Fig. 3" if not data.preview else "NOT paper Fig. 3's data"
     fig.suptitle(f"2-D PCA of policy weights, coloured by motion ({what})\n{data.source}", fontsize=10,
                  color="firebrick" if data.preview else "k")  # fmt: skip
@@ -368,8 +378,8 @@ def cnp_distance_figure(profile: str, data: PCAData | None = None) -> list[Path]
 
     data = data or pca_data(profile)
     arms = [a for a in data.arms.values() if a.cnp is not None]
-    fig, axes = plt.subplots(1, max(len(arms), 1), figsize=(5.2 * max(len(arms), 1), 3.6), squeeze=False)
-    for ax, arm in zip(axes[0], arms):
+    fig, axes = _panels(len(arms), 5.2, 3.6)
+    for ax, arm in zip(axes, arms):
         curves = cnp_distance_curves(arm)
         col = _colours(arm.labels)
         seen = set()
