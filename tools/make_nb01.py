@@ -27,7 +27,8 @@ Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et 
   times stronger (`motions_pull`, lambda 0.2): at lambda 0.02 the pull has barely begun to act
   within one training (docs/training-notes.md, session 18); and (e) the paper's loss read
   literally, `lambda = 0.02` inside the loss that Adam normalises (`motions_adam`), where pdlib's
-  default applies the pull as a decoupled step beside Adam's.
+  default applies the pull as a decoupled step beside Adam's; and (f) the same at a tenth of it,
+  `lambda = 0.002` inside Adam (`motions_adam_weak`).
 
 **Time on a laptop CPU:** `quick` under a minute (the preview data, a 0.5 s video; 30 s measured
 on a busy 2-core machine); `full` about 1-2 minutes (all the data there is, 3 s videos; 72 s
@@ -39,7 +40,7 @@ components account for 80 % of the variation" (Fig. 5).
 
 **Which data this notebook shows.** The motion set (`pdlib/data/sets/motions.toml`: walk,
 walk_slow, walk_fast, run, punch, kick, crawl, jump x 5 seeds from the T-pose CNP) and its ablation
-(`motions_ablation.toml`, `motions_pull.toml` for arm (d), `motions_adam.toml` for arm (e)). The motion set is built and
+(`motions_ablation.toml`, `motions_pull.toml` for arm (d), `motions_adam.toml` for arm (e), `motions_adam_weak.toml` for arm (f)). The motion set is built and
 shipped (40 policies); each arm of the ablation is drawn once all its jobs are built (arm (a) first). The `full` profile
 draws the motion set; a checkout where it is not complete (and always `quick`) draws instead a
 **preview** made of shipped policies (the base policies trained from the T-pose CNP, and walks
@@ -122,7 +123,8 @@ md(r"""
 ## 2. The data
 
 `pdlib.figures.pca_figures.pca_data` picks the arms: with the motion set built, arm (c) (the set
-itself) and, if built, arms (a) and (b) of `motions_ablation`, (d) of `motions_pull` and (e) of `motions_adam`;
+itself) and, if built, arms (a) and (b) of `motions_ablation`, (d) of `motions_pull`, (e) of `motions_adam` and (f) of
+`motions_adam_weak`;
 otherwise the preview. Each arm
 gets its own PCA (`pdlib.policyset.pca.fit_pca`, the same PCA the motion-combination model's
 condition uses). The table gives every motion's 256-rollout evaluation from the manifest (or
@@ -185,8 +187,8 @@ md(r"""
 ## 5. The targets
 
 `pdlib.policyset.pca.check_targets` computes the issue's targets from the sets: silhouette of the
-motion set's labels in 2-D >= 0.5 and >= 0.3 above arm (a) on the same motions (arms (b), (d) and
-(e) reported); 12 components >= 80 % of the variance (and how many reach 80 % on each arm); at least
+motion set's labels in 2-D >= 0.5 and >= 0.3 above arm (a) on the same motions (arms (b), (d), (e)
+and (f) reported); 12 components >= 80 % of the variance (and how many reach 80 % on each arm); at least
 6 motions learnt (median falls <= 20 %). On the preview these numbers are computed by the same
 code but are **not** the targets' data.
 
@@ -256,7 +258,10 @@ runs end about 0.7 of the motion set's distance from the CNP, and their distance
 from half the run to its end where a random walk's grows by 2 (`python tools/cnp_pull.py
 motions_pull`). Arm (e), the paper's lambda 0.02 inside Adam's loss, holds them closest: its runs
 end 1.4-1.6 from their anchor, about a quarter of the motion set's, growing by 1.2 over the second
-half, the pull near its equilibrium (`python tools/cnp_pull.py motions_adam`).
+half, the pull near its equilibrium (`python tools/cnp_pull.py motions_adam`). Arm (f), a tenth of
+that lambda inside Adam, ends 2.9-3.4 from its anchor, about half the motion set's, growing by 1.37:
+inside Adam a tenth of lambda gives about 0.6 of arm (e)'s pull per step, not a tenth (`python
+tools/cnp_pull.py motions_adam_weak`).
 """)
 code(r"""
 (path,) = reproduce.make("cnp_distance", PROFILE)
@@ -300,6 +305,13 @@ md(r"""
   It pays in imitation: its walks and fast walks fall in 39-96 % of rollouts and cover 0.09-0.48
   m/s where their clips go 0.98-1.28 (Section 2's table; the speeds: `pdlib set status
   motions_adam`), and in 2-D the two merge. The pull that packs the weights stops the walk.
+* Arm (f), a tenth of arm (e)'s lambda inside Adam, is the middle: its motions fall less than arm
+  (e)'s (median falls walk 16.8 %, walk_fast 2.3 %, punch 7.4 %, kick 5.9 %; the motion set's 3.1,
+  0.4, 4.7, 5.1 %; its walks at 0.30-0.64 of their clip's speed, its fast walks at 0.82-0.95) and
+  separate best in 2-D (silhouette 0.716 against the motion set's 0.630 on the same jobs), but
+  its weights other than the mean pose keep half the motion set's spread, and the motion set scaled
+  alike would hold 0.678 in 12 components: 80 % needs about a quarter of the spread, which only
+  arm (e)'s pull gives (`python tools/arm_compare.py`).
 * The preview (the quick profile) shows something the paper does not: walks on five bodies
   from one CNP do not separate by body in 2-D; the seed matters as much.
 

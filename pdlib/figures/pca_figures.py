@@ -13,6 +13,8 @@ Every title says which data it shows. Each arm gets its own PCA (:func:`pdlib.po
 
 from __future__ import annotations
 
+import textwrap
+
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -340,7 +342,8 @@ def fig05_explained_variance(profile: str, data: PCAData | None = None) -> list[
     ax.set_ylim(0, 101)
     ax.legend(fontsize=6, loc="center right")
     what = "cf. paper Fig. 5" if not data.preview else "NOT paper Fig. 5's data"
-    ax.set_title(f"Cumulative explained variance ({what})\n{data.source}", fontsize=9,
+    src = textwrap.fill(data.source, 100)  # a long list of arms: wrapped, not a figure wider than its plot
+    ax.set_title(f"Cumulative explained variance ({what})\n{src}", fontsize=9,
                  color="firebrick" if data.preview else "k")  # fmt: skip
     path = plots.save_figure(fig, "fig05_explained_variance")
     plt.close(fig)
