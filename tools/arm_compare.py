@@ -104,7 +104,6 @@ def alpha_for(d: np.ndarray, nb: int, beta: float, share: float) -> float:
 
 
 def main() -> None:
-
     arms = pca_data("full", source="motions").arms  # the arms as Figs. 3 and 5 draw them
     missing = [k for k in "bd" if k not in arms]
     if missing:

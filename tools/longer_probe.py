@@ -40,9 +40,9 @@ def row(pol: P.Policy, summary: dict, log: Path) -> dict:
                 speed_ratio=summary.get("speed_ratio_median"), distance_from_cnp=d)  # fmt: skip
 
 
-def line(r: dict) -> str:
+def line(r: dict, note: str = "") -> str:
     sr = "-" if r["speed_ratio"] is None else f"{r['speed_ratio']:.2f}"
-    return (f"| {r['samples'] / 1e6:.1f}M | {100 * r['fall_rate']:.1f} % | {r['tracking_error']:.3f} | "
+    return (f"| {r['samples'] / 1e6:.1f}M{note} | {100 * r['fall_rate']:.1f} % | {r['tracking_error']:.3f} | "
             f"{r['dtw_median']:.2f} | {sr} | {r['distance_from_cnp']:.2f} |")  # fmt: skip
 
 
@@ -71,7 +71,7 @@ def main(argv=None) -> None:
     first = dict(samples=man["samples"], fall_rate=man["fall_rate"], tracking_error=man["tracking_error"],
                  dtw_median=man["dtw_median"], speed_ratio=man.get("speed_ratio"),
                  distance_from_cnp=last_distance(spec.default_out() / f"{job.name}.log.csv"))  # fmt: skip
-    print(line(first), "(the set's file)", flush=True)
+    print(line(first, " (the set's file)"), flush=True)
     for s in stops:
         argv_ = job.argv(run, threads=1)[1:]
         argv_[argv_.index("--samples") + 1] = str(s)

@@ -14,7 +14,6 @@ Every title says which data it shows. Each arm gets its own PCA (:func:`pdlib.po
 from __future__ import annotations
 
 import textwrap
-
 from dataclasses import dataclass, field
 from pathlib import Path
 

@@ -485,10 +485,9 @@ def check_targets(motion_set, arm_a=None, arm_b=None, *, others=None, min_silhou
                         + (f"; (c) on (a)'s seeds alone {_r3(sil_like)} on {len(like)}" if sil_like is not None else "")))
     else:
         t.append(Target("silhouette gain over arm (a), same motions", None, f">= {min_gain}", None, "arm (a) not given"))
-    for key, arm in extra.items():
-        if arm is not None:
-            t.append(Target(f"silhouette, arm ({key}) (reported)", _silhouette_2d(arm), "reported", None,
-                            f"{len(arm)} policies"))
+    for key, arm in extra.items():  # no None among them
+        t.append(Target(f"silhouette, arm ({key}) (reported)", _silhouette_2d(arm), "reported", None,
+                        f"{len(arm)} policies"))
     if arm_a is not None:  # its random start is drawn from the seed: one seed's motions share it
         t.append(Target("silhouette by seed, arm (a) (reported)", _silhouette_2d(arm_a, by="seed"), "reported", None,
                         "the same policies labelled by their seed (their shared random start) instead of motion"))
