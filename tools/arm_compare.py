@@ -79,7 +79,10 @@ def set_arm(key: str, name: str, title: str, arms: dict, c) -> None:
     print(f"\nArm ({key}) against the set's same jobs: the output biases' spread x{beta:.2f}, the other weights' "
           f"x{alpha:.2f}. The motion set ({len(c)} policies) scaled so: its first 12 components would hold "
           f"{first12[0]:.3f} of the variance (as it is: {first12[1]:.3f}; an extrapolation from {len(e)} policies); "
-          f"80 % would need the other weights' spread x{need:.2f} at that bias spread.\n")
+          f"80 % would need the other weights' spread x{need:.2f} at that bias spread.")
+    per = layer_scales(e, same)
+    print("Per tensor: " + ", ".join(f"{n} x{a:.2f}" for n, a in per.items())
+          + f"; the motion set scaled so, tensor by tensor: {held_scaled(d, c.layout, per):.3f} in 12 components.\n")
 
 
 def held(d: np.ndarray, nb: int, beta: float, alpha: float, k: int = 12) -> float:
@@ -89,6 +92,25 @@ def held(d: np.ndarray, nb: int, beta: float, alpha: float, k: int = 12) -> floa
     x[:, -nb:] *= beta
     x[:, :-nb] *= alpha
     return float(PC.fit_pca(x).cumulative()[k - 1])
+
+
+def layer_scales(e, same) -> dict[str, float]:
+    """Each tensor's spread in arm ``e`` against the set's same jobs ``same`` (root mean square of the
+    deviations from the arm's mean, per policy)."""
+    out, off = {}, 0
+    for name, shape in e.layout:
+        n = int(np.prod(shape))
+        msq = [float(((t - t.mean(0)) ** 2).sum()) / len(t) for t in
+               (a.theta[:, off:off + n].astype(float) for a in (e, same))]  # fmt: skip
+        out[name], off = np.sqrt(msq[0] / msq[1]), off + n
+    return out
+
+
+def held_scaled(d: np.ndarray, layout, scales: dict[str, float], k: int = 12) -> float:
+    """The share of the first ``k`` components of the centred weights ``d`` with each tensor of
+    ``layout`` scaled by ``scales[name]`` (1 where absent)."""
+    col = np.concatenate([np.full(int(np.prod(shape)), scales.get(name, 1.0)) for name, shape in layout])
+    return float(PC.fit_pca(d * col).cumulative()[k - 1])
 
 
 def alpha_for(d: np.ndarray, nb: int, beta: float, share: float) -> float:
@@ -119,6 +141,11 @@ def main() -> None:
     for key, (name, title, _) in SET_ARMS.items():  # (e), (f), ...: each as far as it is built
         if key != "d":
             set_arm(key, name, title, arms, c)
+    # a pull on some tensors only: the first layer holds most of the seeds' spread; how far can pinning it go?
+    d = c.theta.astype(float) - c.theta.astype(float).mean(0)
+    first = [n for n, _ in c.layout[:2]]  # the first layer's weight and bias
+    print("\nThe motion set with only its first layer's spread scaled (the other tensors as built): 12 components "
+          + ", ".join(f"x{a:g} {held_scaled(d, c.layout, dict.fromkeys(first, a)):.3f}" for a in (1, 0.5, 0.24, 0)))
     # the paper min-max normalises every parameter over the set for its DM (Sec. 3.3): the PCA of the
     # normalised weights, in case Fig. 5 was read on them
     from pdlib.diffusion.tokens import LayerTokenizer, MinMaxNormalizer
