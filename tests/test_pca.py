@@ -3,6 +3,7 @@ scikit-learn and plain loops on a small synthetic cluster set; the permutation s
 units (pdlib.rl.symmetry) on the compact actor and a shipped policy."""
 
 import dataclasses
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -433,3 +434,48 @@ def test_an_ablation_arm_is_built_when_every_job_of_it_is(monkeypatch):
     for jobs, want in ((scratch[:-1], set()), (scratch, {"a"}), (scratch + tpose0[:5], {"a"}), (scratch + tpose0, {"a", "b"})):
         monkeypatch.setattr(builder, "read_manifest", lambda folder, spec, jobs=jobs: {"jobs": dict.fromkeys(jobs, {})})
         assert F.ablation_arms_built() == want, (len(jobs), want)
+
+
+####################################################################################################
+# tools/arm_compare.py: the spread of each tensor and the share of a scaled set
+####################################################################################################
+def _arm_compare():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import arm_compare
+
+    return arm_compare
+
+
+def test_arm_compare_scales_tensor_by_tensor_as_it_scales_in_two_parts():
+    ac = _arm_compare()
+    layout = [("w", (40,)), ("b", (20,))]  # two "tensors" of the D = 60 numbers: the last 20 play the biases
+    ps = dataclasses.replace(cluster_set(spread=0.3), layout=layout)
+    d = ps.theta.astype(float) - ps.theta.astype(float).mean(0)
+    plain = float(PC.fit_pca(d).cumulative()[11])
+    assert ac.held_scaled(d, layout, {}) == pytest.approx(plain)
+    assert ac.held_scaled(d, layout, {"w": 0.3, "b": 0.3}) == pytest.approx(plain)  # shares ignore a common scale
+    # one tensor scaled: the two-part form of the same what-if (biases beta, the rest alpha)
+    for beta, alpha in ((1.0, 0.5), (2.0, 1.0), (0.7, 0.2)):
+        assert ac.held_scaled(d, layout, {"b": beta, "w": alpha}) == pytest.approx(ac.held(d, 20, beta, alpha))
+    # the bisection: the largest alpha at which 12 components hold the share asked for
+    share = (plain + 1.0) / 2
+    a = ac.alpha_for(d, 20, 1.0, share)
+    assert 0 < a < 1 and ac.held(d, 20, 1.0, a) >= share - 1e-6 > ac.held(d, 20, 1.0, a * 1.05)
+
+
+def test_arm_compare_layer_scales_is_each_tensors_root_mean_square_ratio():
+    ac = _arm_compare()
+    layout = [("w", (40,)), ("b", (20,))]
+    ps = dataclasses.replace(cluster_set(spread=0.3), layout=layout)
+    assert ac.layer_scales(ps, ps) == pytest.approx({"w": 1.0, "b": 1.0})
+    theta = ps.theta.copy()
+    theta[:, 40:] = 3 * theta[:, 40:] + 1  # the biases' deviations three times as large, the mean moved
+    half = SimpleNamespace(layout=layout, theta=theta[::2])  # fewer policies: per policy, not in all
+    got = ac.layer_scales(SimpleNamespace(layout=layout, theta=theta), ps)
+    assert got == pytest.approx({"w": 1.0, "b": 3.0})
+    ref = np.sqrt(((half.theta[:, :40] - half.theta[:, :40].mean(0)) ** 2).sum() / len(half.theta)
+                  / (((ps.theta[:, :40] - ps.theta[:, :40].mean(0)) ** 2).sum() / len(ps.theta)))  # fmt: skip
+    assert ac.layer_scales(half, ps)["w"] == pytest.approx(ref)
