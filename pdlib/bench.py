@@ -6,7 +6,14 @@
   from exactly the (state, control) pairs the environment stepped from, nothing else;
 * ``env_steps_per_s``: 30-Hz control steps of :class:`pdlib.sim.env.ImitationEnv` with the compact
   actor in the loop (observation, reward, termination, resets included);
-* ``ratio = env_steps_per_s * substeps / raw_physics_steps_per_s`` (1.0 = no overhead at all).
+* ``ratio = env_steps_per_s * substeps / raw_physics_steps_per_s`` (1.0 = no overhead at all);
+* ``breakdown_ms_per_step``: one control step of all ``num_envs`` characters in the environment's
+  loop, split into ``physics`` (MuJoCo's substeps), ``sensing`` (the end-of-step sensors), ``actor``
+  (the policy's forward pass) and ``other`` (the step's own Python and numpy: observation, reward,
+  terminations, resets);
+* ``ratio_without_numpy``: the ratio the environment would reach if ``other`` took no time (each
+  repeat's ratio times its loop time over physics + sensing + actor; the median): how far trimming
+  the step's Python and numpy alone could go.
 
 Each repeat times the environment and then the raw physics of the states it stepped through; the
 steps/s are the medians over ``repeats``, the ratio the median of each repeat's own ratio (its two
@@ -16,7 +23,10 @@ next on a shared machine, cancels), with its range (``ratio_min``, ``ratio_max``
 ``train()`` measures a fixed short ``pdlib train`` run (its defaults: walk on A from the T-pose
 CNP, 128 characters, horizon 32) and, in the same process, the raw physics limit in samples/s
 (raw physics steps/s over ``substeps``); it reports their ratio and where the wall time went
-(:data:`pdlib.rl.ppo.PHASES`, summing to the total).
+(:data:`pdlib.rl.ppo.PHASES`, summing to the total), and the CPU seconds the run's process used
+(every thread): ``cpu_utilisation`` of the machine's ``cores`` over the run, and
+``ratio_if_packed = ratio / cpu_utilisation``, the ratio the same work would reach if it kept every
+core busy all the time: the most that overlapping phases could give without less work per sample.
 """
 
 from __future__ import annotations
@@ -48,13 +58,16 @@ def sim(num_envs: int = 128, control_steps: int = 60, repeats: int = 5, seed: in
     sub, m0 = env.cfg.substeps, env.models[0]
     pool = mjr.Rollout(nthread=env.cfg.nthread)
     datas = [mujoco.MjData(m0) for _ in range(env.cfg.nthread)]
-    raw, envt = [], []
+    raw, envt, parts, bound = [], [], [], []
     for r in range(repeats):
         # the environment, actor in the loop (the one rollout loop), recording every state and
         # control it steps from; every character stepped for the whole time, restarting after a fall
         res = rollout.run(pol, n=num_envs, seconds=control_steps / 30.0, seed=seed + r, batch=num_envs,
                           record=("state",), keep_going=True, **over)  # fmt: skip
         envt.append(res["character_steps"] / res["loop_s"])
+        ph = [res["physics_s"], res["sensing_s"], res["actor_s"]]
+        parts.append([*ph, res["loop_s"] - sum(ph)])
+        bound.append(res["loop_s"] / sum(ph))
         # raw physics: the very same (state, control) pairs, plain mj_step in C on every core,
         # in the same batches of num_envs (one huge batch measured 2x slower: memory traffic)
         out_s = np.zeros((num_envs, sub, env.nstate))
@@ -68,10 +81,13 @@ def sim(num_envs: int = 128, control_steps: int = 60, repeats: int = 5, seed: in
     env.close()
     raw_s, env_s = float(np.median(raw)), float(np.median(envt))
     ratios = np.array(envt) * sub / np.array(raw)
+    ms = np.median(np.array(parts), axis=0) * 1e3 / control_steps
     return dict(
         motion=motion, num_envs=num_envs, substeps=sub, timestep_s=env.timestep, threads=env.cfg.nthread,
         cpu_count=os.cpu_count(), repeats=repeats, raw_physics_steps_per_s=round(raw_s, 1), env_steps_per_s=round(env_s, 1),
         ratio=round(float(np.median(ratios)), 3), ratio_min=round(float(ratios.min()), 3), ratio_max=round(float(ratios.max()), 3),
+        breakdown_ms_per_step={k: round(float(v), 3) for k, v in zip(("physics", "sensing", "actor", "other"), ms)},
+        ratio_without_numpy=round(float(np.median(ratios * np.array(bound))), 3),
     )  # fmt: skip
 
 
@@ -98,11 +114,14 @@ def train(iterations: int = 40, seed: int = 0, threads: int | None = None, overl
     samples_per_s = timing["samples"] / timing["total"]
     limit_samples = limit["raw_physics_steps_per_s"] / limit["substeps"]
     phases = {k: timing[k] for k in ppo.PHASES}
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    util = timing["cpu"] / (timing["total"] * cores)
     return dict(
         iterations=iterations, num_envs=num_envs, samples=timing["samples"], wall_s=timing["total"], samples_per_s=round(samples_per_s, 1),
         physics_limit_samples_per_s=round(limit_samples, 1), ratio=round(samples_per_s / limit_samples, 3),
         threads=limit["threads"], breakdown_s=phases, breakdown_share={k: round(v / timing["total"], 3) for k, v in phases.items()},
-        breakdown_sum_s=round(sum(phases.values()), 3),
+        breakdown_sum_s=round(sum(phases.values()), 3), cpu_s=timing["cpu"], cores=cores,
+        cpu_utilisation=round(util, 3), ratio_if_packed=round(samples_per_s / limit_samples / util, 3),
     )  # fmt: skip
 
 

@@ -83,6 +83,9 @@ def test_bench_train_breakdown_sums_to_the_total(capsys):
                                      "critic_update", "log_checkpoint", "other"}  # fmt: skip
     assert abs(sum(r["breakdown_s"].values()) - r["wall_s"]) <= 0.05 * r["wall_s"]
     assert r["breakdown_s"]["physics"] > 0 and all(v >= -1e-3 for v in r["breakdown_s"].values())
+    # the CPU the run used: at most every core all the time, and the packed ratio that work allows
+    assert 0 < r["cpu_s"] and 0 < r["cpu_utilisation"] <= 1.05 and r["cores"] >= 1
+    assert r["ratio_if_packed"] == pytest.approx(r["ratio"] / r["cpu_utilisation"], rel=0.01)
 
 
 def test_bench_sim_replays_the_environments_states_as_raw_physics(capsys):
@@ -94,6 +97,10 @@ def test_bench_sim_replays_the_environments_states_as_raw_physics(capsys):
     r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert r["num_envs"] == 16 and r["substeps"] == 5 and r["env_steps_per_s"] > 0 and r["raw_physics_steps_per_s"] > 0
     assert r["repeats"] == 5 and r["ratio_min"] <= r["ratio"] <= r["ratio_max"] and 0 < r["ratio"] < 1.5
+    # one control step split: MuJoCo's calls, the actor and the rest, which without would lift the ratio
+    parts = r["breakdown_ms_per_step"]
+    assert set(parts) == {"physics", "sensing", "actor", "other"} and min(parts.values()) > 0
+    assert r["ratio_without_numpy"] >= r["ratio"]  # every repeat: its loop time over a part of it
 
 
 def test_train_defaults_are_the_config_dataclasses_defaults():

@@ -391,7 +391,8 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
     (``None``: random init, no CNP term -- how the T-pose CNP itself is trained). With
     ``resume`` and a ``checkpoint.pt`` in ``out_dir``, training continues from it. A ``timing``
     dict is filled with the seconds of each of :data:`PHASES` of the training loop (they sum to
-    its wall time) and ``samples``.
+    its wall time), ``samples`` and ``cpu`` (the process's CPU seconds over the same loop, every
+    thread: MuJoCo's, torch's and the critic's).
     """
     if cfg.batch % cfg.minibatch == 1:  # its advantage would be normalised by the std of one number: NaN
         raise ValueError(f"num_envs * horizon = {cfg.batch} leaves a last minibatch of 1 sample (minibatch "
@@ -526,7 +527,7 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         return None, None
 
     tm = dict.fromkeys(PHASES, 0.0)
-    t_loop, samples0 = time.perf_counter(), st.samples
+    t_loop, samples0, cpu_loop = time.perf_counter(), st.samples, time.process_time()
     t_start = time.perf_counter() - st.wall_s
     cpu_start = time.process_time() - st.cpu_s
     while st.samples < cfg.samples and st.wall_s < cfg.max_wall_s:
@@ -697,7 +698,8 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         tm["obs_reward"] -= env.seconds_physics + env.seconds_sensing  # env.step's own Python and numpy
         total = time.perf_counter() - t_loop
         tm["other"] = total - sum(v for k, v in tm.items() if k != "other")
-        timing.update({k: round(v, 3) for k, v in tm.items()}, total=round(total, 3), samples=st.samples - samples0)
+        timing.update({k: round(v, 3) for k, v in tm.items()}, total=round(total, 3), samples=st.samples - samples0,
+                      cpu=round(time.process_time() - cpu_loop, 3))
     env.close()
     return out / f"{name}.policy"
 

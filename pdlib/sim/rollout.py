@@ -43,8 +43,9 @@ def run(pol, n: int = 1, seconds: float = 10.0, seed: int = 0, init_noise: float
     mean :func:`pdlib.sim.env.pose_error` in metres over the steps lived, ``start_phase`` (n,),
     ``fall_causes`` ``{cause: count}`` (a body that touched the ground, ``root_height``,
     ``diverged``; a fall may have several), ``contact_bodies``, ``wall_s``, ``loop_s`` (the
-    seconds inside the step loops, without building the environments) and ``character_steps``
-    (characters times control steps stepped); plus the ``record``-ed data. Batch ``b`` (rollouts ``b*batch ...``) is seeded with ``seed + b*batch``.
+    seconds inside the step loops, without building the environments), of which ``physics_s``
+    (MuJoCo's control steps), ``sensing_s`` (the end-of-step sensors) and ``actor_s`` (the policy's
+    forward passes), and ``character_steps`` (characters times control steps stepped); plus the ``record``-ed data. Batch ``b`` (rollouts ``b*batch ...``) is seeded with ``seed + b*batch``.
     """
     record = (record,) if isinstance(record, str) else tuple(record)
     bad = sorted(set(record) - set(RECORD))
@@ -69,7 +70,7 @@ def run(pol, n: int = 1, seconds: float = 10.0, seed: int = 0, init_noise: float
 
         bar = tqdm(total=n, unit="rollout", desc="rollouts")
     contact_bodies: list = []
-    loop_s, steps_done = 0.0, 0
+    loop_s, steps_done, actor_s, physics_s, sensing_s = 0.0, 0, 0.0, 0.0, 0.0
     for b0 in range(0, n, batch):
         nb = min(batch, n - b0)
         env = ImitationEnv(env_config(pol, num_envs=nb, episode_seconds=seconds, seed=seed + b0, init_noise=init_noise,
@@ -87,7 +88,9 @@ def run(pol, n: int = 1, seconds: float = 10.0, seed: int = 0, init_noise: float
         t_loop = time.perf_counter()
         done_steps = 0
         for _step in range(steps):
+            t_act = time.perf_counter()
             act = pol.actor.act(obs, deterministic=True)
+            actor_s += time.perf_counter() - t_act
             if "state" in record:
                 out["states"].append(env.physics_state())
                 out["actions"].append(act)
@@ -114,6 +117,7 @@ def run(pol, n: int = 1, seconds: float = 10.0, seed: int = 0, init_noise: float
             if not keep_going and not alive.any():
                 break
         loop_s += time.perf_counter() - t_loop
+        physics_s, sensing_s = physics_s + env.seconds_physics, sensing_s + env.seconds_sensing
         steps_done += nb * done_steps
         alive_s[b0 : b0 + nb] = ecount / CONTROL_HZ
         err[b0 : b0 + nb] = esum / np.maximum(ecount, 1)
@@ -137,7 +141,8 @@ def run(pol, n: int = 1, seconds: float = 10.0, seed: int = 0, init_noise: float
         out["states"], out["actions"] = np.stack(out["states"]), np.stack(out["actions"])
     out.update(fell=fell, seconds=alive_s, tracking_error=err, start_phase=start_phase,
                fall_causes=dict(sorted(causes.items(), key=lambda kv: -kv[1])), contact_bodies=contact_bodies,
-               wall_s=time.perf_counter() - t0, loop_s=loop_s, character_steps=steps_done)  # fmt: skip
+               wall_s=time.perf_counter() - t0, loop_s=loop_s, physics_s=physics_s, sensing_s=sensing_s, actor_s=actor_s,
+               character_steps=steps_done)  # fmt: skip
     return out
 
 
