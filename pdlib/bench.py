@@ -92,10 +92,11 @@ def sim(num_envs: int = 128, control_steps: int = 60, repeats: int = 5, seed: in
 
 
 def train(iterations: int = 40, seed: int = 0, threads: int | None = None, overlap_critic: str = "auto",
-          num_envs: int = 128) -> dict:
+          num_envs: int = 128, **ppo_overrides) -> dict:
     """Samples/s of a short training run against the physics limit, with a breakdown by phase
     (``overlap_critic``: :attr:`pdlib.rl.ppo.PPOConfig.overlap_critic`; ``num_envs`` characters, the
-    horizon unchanged, so a larger batch per iteration)."""
+    horizon unchanged, so a larger batch per iteration; ``ppo_overrides``: other
+    :class:`pdlib.rl.ppo.PPOConfig` fields, e.g. ``critic_hidden=(128, 64)``)."""
     import tempfile
 
     import torch
@@ -104,7 +105,7 @@ def train(iterations: int = 40, seed: int = 0, threads: int | None = None, overl
     from pdlib.sim.env import EnvConfig
 
     env_cfg = EnvConfig(motion="walk", **({} if threads is None else dict(nthread=threads)))
-    cfg = ppo.PPOConfig(seed=seed, overlap_critic=overlap_critic, num_envs=num_envs)
+    cfg = ppo.PPOConfig(seed=seed, overlap_critic=overlap_critic, num_envs=num_envs, **ppo_overrides)
     cfg.samples = iterations * cfg.batch
     timing: dict = {}
     with tempfile.TemporaryDirectory() as d:

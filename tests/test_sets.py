@@ -287,6 +287,10 @@ def test_the_next_sets_specs_parse_into_the_jobs_their_issues_ask_for():
     assert sorted((j.motion, j.seed) for j in weak.jobs) == sorted(same)
     assert all(dict(j.train) == dict(same[j.motion, j.seed].train) and j.samples == same[j.motion, j.seed].samples
                for j in weak.jobs)  # fmt: skip
+    walkcnp = sets.load_spec("motions_walkcnp")  # arm (e)'s jobs from the motion set's walk as the CNP
+    assert {(j.cnp, j.cnp_lambda) for j in walkcnp.jobs} == {("motions/walk-A-s0", 0.02)}
+    assert all(dict(j.train) == dict(same[j.motion, j.seed].train) and j.samples == same[j.motion, j.seed].samples
+               for j in walkcnp.jobs) and sorted((j.motion, j.seed) for j in walkcnp.jobs) == sorted(same)  # fmt: skip
     ft = sets.load_spec("walk_fast_ft")  # Figs. 22-23: the fast walk with the walk as its CNP
     assert len(ft.jobs) == 4 and {(j.motion, j.body, j.cnp) for j in ft.jobs} == {("walk_fast", "A", "base/walk")}
     fs = sets.load_spec("walk_fast_from_set")  # the same, from the motion set's own walk (Figs. 16, 22)

@@ -55,6 +55,7 @@ VARIANTS = {  # name: (EnvConfig changes, PPOConfig changes)
     "lambda0.1": ({}, dict(cnp_lambda=0.1)),  # five times the pull
     "gamma0.98": ({}, dict(gamma=0.98)),  # a longer horizon (1.7 s at 30 Hz against 0.95's 0.67 s)
     "gamma0.99": ({}, dict(gamma=0.99)),  # 3.3 s: a fall seconds ahead weighs on today's action
+    "critic128": ({}, dict(critic_hidden=(128, 64))),  # a critic of half the width: under half its CPU time
 }
 
 

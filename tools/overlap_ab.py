@@ -1,7 +1,9 @@
-"""Wall-clock A/B of the critic's steps on their own thread (``PPOConfig.overlap_critic``) in one
-process: short ``pdlib bench train`` runs alternated ABBA, medians per side (issue 16).
+"""Wall-clock A/B of two training settings in one process: short ``pdlib bench train`` runs
+alternated ABBA, medians per side (issue 16). By default the critic's steps on their own thread
+(``PPOConfig.overlap_critic`` off against on); ``--a`` / ``--b`` give each side's PPOConfig fields.
 
     python tools/overlap_ab.py --rounds 6 --iterations 12 [--pause PATTERN]
+    python tools/overlap_ab.py --a "" --b critic_hidden=128,64   # the default critic against a smaller one
 
 ``--pause`` as in ``tools/bench_ab.py``: SIGSTOP the matching processes (a set build) while measuring.
 """
@@ -17,19 +19,31 @@ from bench_ab import paused  # tools/, beside this script
 from pdlib import bench
 
 
+def fields(text: str) -> dict:
+    """``"overlap_critic=on;critic_hidden=128,64"`` -> PPOConfig fields (a comma makes a tuple of ints)."""
+    out = {}
+    for item in filter(None, (t.strip() for t in text.split(";"))):
+        key, _, val = item.partition("=")
+        out[key] = tuple(int(v) for v in val.split(",")) if "," in val else val
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rounds", type=int, default=6, help="ABBA rounds (each runs both sides twice)")
     ap.add_argument("--iterations", type=int, default=12, help="PPO iterations per run")
     ap.add_argument("--threads", type=int, default=None, help="rollout pool threads (default: every core)")
     ap.add_argument("--pause", default=None, help="pgrep -f pattern of processes to stop while measuring")
+    ap.add_argument("--a", default="overlap_critic=off", help="side A's PPOConfig fields, KEY=VALUE[;KEY=VALUE]")
+    ap.add_argument("--b", default="overlap_critic=on", help="side B's, the same form; the speed-up is B over A")
     a = ap.parse_args()
+    sides = {"off": fields(a.a), "on": fields(a.b)}  # A and B (the names of the default A/B)
     runs: dict = {"off": [], "on": []}
     with paused(a.pause):
         for _ in range(a.rounds):
             for side in ("off", "on", "on", "off"):
-                runs[side].append(bench.train(iterations=a.iterations, threads=a.threads, overlap_critic=side))
-    out = {}
+                runs[side].append(bench.train(iterations=a.iterations, threads=a.threads, **sides[side]))
+    out: dict = {"a": a.a, "b": a.b}
     for side, rs in runs.items():
         med = {k: statistics.median(r["breakdown_s"][k] for r in rs) for k in rs[0]["breakdown_s"]}
         out[side] = dict(samples_per_s=statistics.median(r["samples_per_s"] for r in rs),
