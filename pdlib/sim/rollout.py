@@ -45,7 +45,8 @@ def run(pol, n: int = 1, seconds: float = 10.0, seed: int = 0, init_noise: float
     ``diverged``; a fall may have several), ``contact_bodies``, ``wall_s``, ``loop_s`` (the
     seconds inside the step loops, without building the environments), of which ``physics_s``
     (MuJoCo's control steps), ``sensing_s`` (the end-of-step sensors) and ``actor_s`` (the policy's
-    forward passes), and ``character_steps`` (characters times control steps stepped); plus the ``record``-ed data. Batch ``b`` (rollouts ``b*batch ...``) is seeded with ``seed + b*batch``.
+    forward passes), and ``character_steps`` (characters times control steps stepped); plus the
+    ``record``-ed data. Batch ``b`` (rollouts ``b*batch ...``) is seeded with ``seed + b*batch``.
     """
     record = (record,) if isinstance(record, str) else tuple(record)
     bad = sorted(set(record) - set(RECORD))
