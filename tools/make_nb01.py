@@ -312,6 +312,10 @@ md(r"""
   its weights other than the mean pose keep half the motion set's spread, and the motion set scaled
   alike would hold 0.678 in 12 components: 80 % needs about a quarter of the spread, which only
   arm (e)'s pull gives (`python tools/arm_compare.py`).
+* Where the spread lives: the first layer (225 x 128 weights) holds 91 % of the seeds' spread
+  within a motion, yet with it pinned exactly and the other layers as the motion set has them, the
+  first 12 components would hold 0.738 (`python tools/arm_compare.py`, its last lines): a pull on
+  one layer cannot reach 80 % either; the second layer would need about half its spread as well.
 * The preview (the quick profile) shows something the paper does not: walks on five bodies
   from one CNP do not separate by body in 2-D; the seed matters as much.
 
