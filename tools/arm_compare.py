@@ -12,9 +12,12 @@ what the rest of the weights cluster by.
 Read in docs/training-notes.md (session 26: arm (d) built; session 28: arm (e)).
 
     python tools/arm_compare.py
+    python tools/arm_compare.py --also motions_walkcnp   # and a scout not (yet) in SET_ARMS, as far as built
 """
 
 from __future__ import annotations
+
+import argparse
 
 import numpy as np
 
@@ -125,7 +128,10 @@ def alpha_for(d: np.ndarray, nb: int, beta: float, share: float) -> float:
     return lo
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--also", nargs="*", default=[], metavar="SET", help="more sets, each drawn as an arm after SET_ARMS'")
+    a = ap.parse_args(argv)
     arms = pca_data("full", source="motions").arms  # the arms as Figs. 3 and 5 draw them
     missing = [k for k in "bd" if k not in arms]
     if missing:
@@ -141,6 +147,8 @@ def main() -> None:
     for key, (name, title, _) in SET_ARMS.items():  # (e), (f), ...: each as far as it is built
         if key != "d":
             set_arm(key, name, title, arms, c)
+    for name in a.also:
+        set_arm(name, name, f"({name})", arms, c)
     # a pull on some tensors only: the first layer holds most of the seeds' spread; how far can pinning it go?
     d = c.theta.astype(float) - c.theta.astype(float).mean(0)
     first = [n for n, _ in c.layout[:2]]  # the first layer's weight and bias
