@@ -2,7 +2,7 @@
 and seeds (arm (c)), arm (b) (``motions_ablation`` from ``base/tpose``, lambda 0), arm (d)
 (``motions_pull``, lambda 0.2) and, each as far as it is built, the other arms of ``SET_ARMS`` ((e)
 ``motions_adam``: the paper's lambda 0.02 inside Adam's loss; (f) ``motions_adam_weak``: 0.002 inside
-Adam), each arm after the motion set on exactly its own jobs' motions
+Adam; (g) ``motions_walkcnp``: (e) from the set's walk), each arm after the motion set on exactly its own jobs' motions
 and seeds. Per arm: the 2-D silhouette by motion and per motion, the
 silhouette in the full weight space, the mean distance between two policies of one motion and of
 two motions, the share of the variance the motions' means hold (``pca.variance_split``), and that
@@ -12,7 +12,7 @@ what the rest of the weights cluster by.
 Read in docs/training-notes.md (session 26: arm (d) built; session 28: arm (e)).
 
     python tools/arm_compare.py
-    python tools/arm_compare.py --also motions_walkcnp   # and a scout not (yet) in SET_ARMS, as far as built
+    python tools/arm_compare.py --also SET   # and a scout not in SET_ARMS, as far as built
 """
 
 from __future__ import annotations

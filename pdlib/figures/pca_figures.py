@@ -102,10 +102,12 @@ SET_ARMS = {
     "d": ("motions_pull", "(d) T-pose start, lambda 0.2", "motions_pull (lambda 0.2)"),
     "e": ("motions_adam", "(e) T-pose start, lambda 0.02 inside Adam", "motions_adam (the pull inside Adam)"),
     "f": ("motions_adam_weak", "(f) T-pose start, lambda 0.002 inside Adam", "motions_adam_weak (a tenth of it)"),
+    "g": ("motions_walkcnp", "(g) walk start, lambda 0.02 inside Adam", "motions_walkcnp (from the set's walk)"),
 }
 """arms not in the paper, each its own set, drawn once every job of it is built: ``{key: (set, title,
 words in the source line)}`` (docs/training-notes.md: (d) a pull that acts within a job, (e) the
-paper's loss read literally, its CNP term inside Adam's gradient, (f) the same at a tenth of (e)'s lambda)"""
+paper's loss read literally, its CNP term inside Adam's gradient, (f) the same at a tenth of (e)'s lambda,
+(g) (e)'s pull from the motion set's walk ``motions/walk-A-s0`` instead of the T-pose)"""
 
 _ABLATION_ARM = {"a": lambda cnp, lam: cnp == "none", "b": lambda cnp, lam: cnp != "none" and lam == 0}
 """which jobs of ``motions_ablation`` make each arm: (a) random init (no CNP), (b) the CNP as the
