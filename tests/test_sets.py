@@ -291,6 +291,11 @@ def test_the_next_sets_specs_parse_into_the_jobs_their_issues_ask_for():
     assert {(j.cnp, j.cnp_lambda) for j in walkcnp.jobs} == {("motions/walk-A-s0", 0.02)}
     assert all(dict(j.train) == dict(same[j.motion, j.seed].train) and j.samples == same[j.motion, j.seed].samples
                for j in walkcnp.jobs) and sorted((j.motion, j.seed) for j in walkcnp.jobs) == sorted(same)  # fmt: skip
+    fromwalk = sets.load_spec("motions_fromwalk")  # the motion set's jobs from that CNP, inside Adam
+    assert sorted((j.motion, j.seed) for j in fromwalk.jobs) == sorted((j.motion, j.seed) for j in mot.jobs)
+    arm = {(j.cnp, j.cnp_lambda, dict(j.train).get("cnp_in_adam")) for j in fromwalk.jobs}
+    assert arm == {("motions/walk-A-s0", 0.02, True)}
+    assert all(j.samples == mot.jobs[0].samples and dict(j.train).get("heading") == "swing_twist" for j in fromwalk.jobs)
     ft = sets.load_spec("walk_fast_ft")  # Figs. 22-23: the fast walk with the walk as its CNP
     assert len(ft.jobs) == 4 and {(j.motion, j.body, j.cnp) for j in ft.jobs} == {("walk_fast", "A", "base/walk")}
     fs = sets.load_spec("walk_fast_from_set")  # the same, from the motion set's own walk (Figs. 16, 22)
