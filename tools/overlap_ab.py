@@ -20,11 +20,21 @@ from pdlib import bench
 
 
 def fields(text: str) -> dict:
-    """``"overlap_critic=on;critic_hidden=128,64"`` -> PPOConfig fields (a comma makes a tuple of ints)."""
+    """``"overlap_critic=on;critic_hidden=128,64;num_envs=256"`` -> PPOConfig fields (numbers as numbers,
+    a comma makes a tuple)."""
+
+    def number(v: str):
+        for kind in (int, float):
+            try:
+                return kind(v)
+            except ValueError:
+                pass
+        return v
+
     out = {}
     for item in filter(None, (t.strip() for t in text.split(";"))):
         key, _, val = item.partition("=")
-        out[key] = tuple(int(v) for v in val.split(",")) if "," in val else val
+        out[key] = tuple(number(v) for v in val.split(",")) if "," in val else number(val)
     return out
 
 
