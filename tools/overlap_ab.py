@@ -47,21 +47,21 @@ def main() -> int:
     ap.add_argument("--a", default="overlap_critic=off", help="side A's PPOConfig fields, KEY=VALUE[;KEY=VALUE]")
     ap.add_argument("--b", default="overlap_critic=on", help="side B's, the same form; the speed-up is B over A")
     a = ap.parse_args()
-    sides = {"off": fields(a.a), "on": fields(a.b)}  # A and B (the names of the default A/B)
-    runs: dict = {"off": [], "on": []}
+    sides = {"A": fields(a.a), "B": fields(a.b)}
+    runs: dict = {"A": [], "B": []}
     with paused(a.pause):
         for _ in range(a.rounds):
-            for side in ("off", "on", "on", "off"):
+            for side in ("A", "B", "B", "A"):
                 runs[side].append(bench.train(iterations=a.iterations, threads=a.threads, **sides[side]))
-    out: dict = {"a": a.a, "b": a.b}
+    out: dict = {}
     for side, rs in runs.items():
         med = {k: statistics.median(r["breakdown_s"][k] for r in rs) for k in rs[0]["breakdown_s"]}
-        out[side] = dict(samples_per_s=statistics.median(r["samples_per_s"] for r in rs),
+        out[side] = dict(fields=getattr(a, side.lower()), samples_per_s=statistics.median(r["samples_per_s"] for r in rs),
                          runs=[r["samples_per_s"] for r in rs],
                          update_s=statistics.median(r["breakdown_s"]["actor_update"] + r["breakdown_s"]["critic_update"] for r in rs),
                          breakdown_s={k: round(v, 3) for k, v in med.items()}, samples=rs[0]["samples"])  # fmt: skip
     # the ratio of each ABBA pair's sums: the machine's drift cancels within a pair
-    pairs = [sum(runs["on"][2 * i + j]["samples_per_s"] for j in (0, 1)) / sum(runs["off"][2 * i + j]["samples_per_s"] for j in (0, 1))
+    pairs = [sum(runs["B"][2 * i + j]["samples_per_s"] for j in (0, 1)) / sum(runs["A"][2 * i + j]["samples_per_s"] for j in (0, 1))
              for i in range(a.rounds)]  # fmt: skip
     out["speedup_per_round"] = [round(p, 3) for p in pairs]
     out["speedup_median"] = round(statistics.median(pairs), 3)

@@ -527,6 +527,8 @@ def train(env_cfg: EnvConfig, cfg: PPOConfig, out_dir: str | Path, cnp: str | Pa
         return None, None
 
     tm = dict.fromkeys(PHASES, 0.0)
+    # t_loop, cpu_loop: this call's own clocks (the timing= breakdown); t_start, cpu_start: the run's,
+    # counting what a resumed checkpoint had already spent (the log's wall_s, the file's cpu_s)
     t_loop, samples0, cpu_loop = time.perf_counter(), st.samples, time.process_time()
     t_start = time.perf_counter() - st.wall_s
     cpu_start = time.process_time() - st.cpu_s
