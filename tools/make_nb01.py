@@ -27,8 +27,9 @@ Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et 
   times stronger (`motions_pull`, lambda 0.2): at lambda 0.02 the pull has barely begun to act
   within one training (docs/training-notes.md, session 18); and (e) the paper's loss read
   literally, `lambda = 0.02` inside the loss that Adam normalises (`motions_adam`), where pdlib's
-  default applies the pull as a decoupled step beside Adam's; and (f) the same at a tenth of it,
-  `lambda = 0.002` inside Adam (`motions_adam_weak`).
+  default applies the pull as a decoupled step beside Adam's; (f) the same at a tenth of it,
+  `lambda = 0.002` inside Adam (`motions_adam_weak`); and (g) arm (e) started from the motion
+  set's own walk instead of the T-pose (`motions_walkcnp`).
 
 **Time on a laptop CPU:** `quick` under a minute (the preview data, a 0.5 s video; 30 s measured
 on a busy 2-core machine); `full` about 1-2 minutes (all the data there is, 3 s videos; 72 s
@@ -40,7 +41,7 @@ components account for 80 % of the variation" (Fig. 5).
 
 **Which data this notebook shows.** The motion set (`pdlib/data/sets/motions.toml`: walk,
 walk_slow, walk_fast, run, punch, kick, crawl, jump x 5 seeds from the T-pose CNP) and its ablation
-(`motions_ablation.toml`, `motions_pull.toml` for arm (d), `motions_adam.toml` for arm (e), `motions_adam_weak.toml` for arm (f)). The motion set is built and
+(`motions_ablation.toml`, `motions_pull.toml` for arm (d), `motions_adam.toml` for arm (e), `motions_adam_weak.toml` for arm (f), `motions_walkcnp.toml` for arm (g)). The motion set is built and
 shipped (40 policies); each arm of the ablation is drawn once all its jobs are built (arm (a) first). The `full` profile
 draws the motion set; a checkout where it is not complete (and always `quick`) draws instead a
 **preview** made of shipped policies (the base policies trained from the T-pose CNP, and walks
@@ -123,8 +124,8 @@ md(r"""
 ## 2. The data
 
 `pdlib.figures.pca_figures.pca_data` picks the arms: with the motion set built, arm (c) (the set
-itself) and, if built, arms (a) and (b) of `motions_ablation`, (d) of `motions_pull`, (e) of `motions_adam` and (f) of
-`motions_adam_weak`;
+itself) and, if built, arms (a) and (b) of `motions_ablation`, (d) of `motions_pull`, (e) of `motions_adam`, (f) of
+`motions_adam_weak` and (g) of `motions_walkcnp`;
 otherwise the preview. Each arm
 gets its own PCA (`pdlib.policyset.pca.fit_pca`, the same PCA the motion-combination model's
 condition uses). The table gives every motion's 256-rollout evaluation from the manifest (or
@@ -187,8 +188,8 @@ md(r"""
 ## 5. The targets
 
 `pdlib.policyset.pca.check_targets` computes the issue's targets from the sets: silhouette of the
-motion set's labels in 2-D >= 0.5 and >= 0.3 above arm (a) on the same motions (arms (b), (d), (e)
-and (f) reported); 12 components >= 80 % of the variance (and how many reach 80 % on each arm); at least
+motion set's labels in 2-D >= 0.5 and >= 0.3 above arm (a) on the same motions (arms (b), (d), (e),
+(f) and (g) reported); 12 components >= 80 % of the variance (and how many reach 80 % on each arm); at least
 6 motions learnt (median falls <= 20 %). On the preview these numbers are computed by the same
 code but are **not** the targets' data.
 
@@ -261,7 +262,9 @@ end 1.4-1.6 from their anchor, about a quarter of the motion set's, growing by 1
 half, the pull near its equilibrium (`python tools/cnp_pull.py motions_adam`). Arm (f), a tenth of
 that lambda inside Adam, ends 2.9-3.4 from its anchor, about half the motion set's, growing by 1.37:
 inside Adam a tenth of lambda gives about 0.6 of arm (e)'s pull per step, not a tenth (`python
-tools/cnp_pull.py motions_adam_weak`).
+tools/cnp_pull.py motions_adam_weak`). Arm (g), arm (e)'s pull from the walk, ends 1.04-1.38
+from its anchor (the walks nearest, the kicks furthest), growing by 1.23 (`python
+tools/cnp_pull.py motions_walkcnp`).
 """)
 code(r"""
 (path,) = reproduce.make("cnp_distance", PROFILE)
@@ -312,6 +315,15 @@ md(r"""
   its weights other than the mean pose keep half the motion set's spread, and the motion set scaled
   alike would hold 0.678 in 12 components: 80 % needs about a quarter of the spread, which only
   arm (e)'s pull gives (`python tools/arm_compare.py`).
+* Arm (g) is arm (e) started from the motion set's walk (`motions/walk-A-s0`) instead of the
+  T-pose: the same pull packs the weights as tightly (the other weights at a fifth of the motion
+  set's spread; its motions' means hold 0.81 of its variance and 3 components reach 80 %), and
+  this time the motions imitate: median falls walk 0.4 %, walk_fast 0.8 %, punch 3.1 %, kick
+  13.7 % (the motion set's 3.1, 0.4, 4.7, 5.1 %), the walks at 1.09-1.13 of their clip's speed
+  (`pdlib set status motions_walkcnp`). So arm (e)'s cost was its start, not its pull; the motion
+  set scaled alike would hold 0.85 in 12 components (an extrapolation from 12 policies, `python
+  tools/arm_compare.py`). `motions_fromwalk` (every motion x 5 seeds so) is the set that would
+  measure it; its build and numbers are in docs/policy-sets.md.
 * Where the spread lives: the first layer (225 x 128 weights) holds 91 % of the seeds' spread
   within a motion, yet with it pinned exactly and the other layers as the motion set has them, the
   first 12 components would hold 0.738 (`python tools/arm_compare.py`, its last lines): a pull on
