@@ -467,6 +467,8 @@ def _cmd_set(args: argparse.Namespace) -> int:
         done = sum(1 for j in spec.jobs if j.name in man["jobs"])
         print(f"set {spec.name}: {done}/{len(spec.jobs)} jobs done; manifest {Path(args.out or spec.default_out()) / sets.MANIFEST}")
         return 0
+    if args.set_command == "pca":
+        return _set_pca(spec, args)
     if args.markdown:
         print(sets.report_markdown(spec, out=args.out), end="")
         return 0
@@ -493,11 +495,39 @@ def _cmd_set(args: argparse.Namespace) -> int:
     return 0
 
 
+def _set_pca(spec, args: argparse.Namespace) -> int:
+    from pdlib.policyset import dataset
+    from pdlib.policyset import pca as PC
+
+    folder = Path(args.out or spec.default_out())
+    if not (folder / "manifest.json").is_file():
+        raise FileNotFoundError(f"set {spec.name} has no built job yet ({folder}): build some with "
+                                f"`pdlib set build {spec.name}`")  # fmt: skip
+    ps = dataset.load([folder], split=None)  # every built job, train and test, whatever its falls
+    r = dict(set=spec.name, built=len(ps), jobs=len(spec.jobs), **PC.set_report(ps, k=args.k))
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    n = ", ".join(f"{m} {c}" for m, c in r["motions"].items())
+    comps = r["components_for"]
+    print(f"set {spec.name}: {r['built']} of {r['jobs']} jobs built ({n})")
+    print(f"  first {r['k']} components: {100 * r['share_k']:.1f} % of the variance; "
+          f"{100 * r['threshold']:.0f} % at {comps} components (of at most {r['max_components']})")
+    if r["between_share"] is not None:
+        print(f"  the motions' means: {100 * r['between_share']:.1f} % of the variance; any {r['k']} components "
+              f"hold at most {100 * r['bound_k']:.1f} % (Ky Fan)")
+    sil = r["silhouette_2d"]
+    print(f"  2-D silhouette by motion: {'n/a (one policy per motion or one motion)' if sil is None else f'{sil:.3f}'}")
+    return 0
+
+
 def _add_set(sub) -> None:
     p = sub.add_parser("set", help="build a Policy-set from a spec (many resumable training jobs) or show its status")
     ssub = p.add_subparsers(dest="set_command", required=True)
     for name, text in (("build", "run every job of the set that is not finished (resumable: rerun after a kill)"),
-                       ("status", "done / running / started / to-do, with each finished job's metrics")):  # fmt: skip
+                       ("status", "done / running / started / to-do, with each finished job's metrics"),
+                       ("pca", "the PCA of the built policies (Figs. 3, 5): the first 12 components' share, the "
+                               "components reaching 80 %, the 2-D silhouette by motion")):  # fmt: skip
         q = ssub.add_parser(name, help=text)
         q.add_argument("spec", nargs="+", help="a set spec (.toml) or a shipped one's name (walk_morph); several: "
                                                 "one after the other (a build queue)")
@@ -512,10 +542,13 @@ def _add_set(sub) -> None:
                            help="run the jobs as Ray tasks: a local Ray, or the cluster at ADDRESS (e.g. auto)")
             q.add_argument("--only", nargs="+", default=None, metavar="JOB", help="build just these jobs")
             q.add_argument("--no-progress", action="store_true")
-        else:
+        elif name == "status":
             q.add_argument("--json", action="store_true", help="print the rows as one JSON list")
             q.add_argument("--markdown", action="store_true",
                            help="print the build sessions and the finished jobs as markdown tables")
+        else:
+            q.add_argument("--json", action="store_true", help="print one JSON object per set")
+            q.add_argument("--k", type=pos_int, default=12, help="the components whose share is reported (paper: 12)")
         q.set_defaults(func=_cmd_set)
 
 

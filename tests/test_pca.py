@@ -179,6 +179,25 @@ def test_variance_split_closed_form_and_its_bound_holds():
         PC.variance_split(np.ones((4, 3)), ["a", "a", "b", "b"])
 
 
+def test_set_report_is_the_pca_and_split_of_the_set():
+    ps = cluster_set(sizes=(5, 5, 4), spread=0.3)
+    r = PC.set_report(ps, k=3)
+    pca = PC.fit_pca(ps)
+    assert r["policies"] == 14 and r["motions"] == {"m0": 5, "m1": 5, "m2": 4} and r["max_components"] == 13
+    assert r["share_k"] == pytest.approx(pca.cumulative()[2], abs=5e-4)
+    assert r["components_for"] == pca.components_for(0.8)
+    split = PC.variance_split(ps, PC.motion_labels(ps), k=3)
+    assert r["between_share"] == pytest.approx(split.between, abs=5e-4) and r["bound_k"] >= r["share_k"] - 1e-3
+    assert r["silhouette_2d"] == pytest.approx(PC.silhouette_score(PC.fit_pca(ps, 2).project(ps), PC.motion_labels(ps)),
+                                               abs=5e-4)  # fmt: skip
+    # k beyond the set's rank: all of the variance; one policy per motion: no split, no silhouette
+    assert PC.set_report(ps, k=40)["share_k"] == pytest.approx(1.0)
+    one_each = PC.set_report(cluster_set(sizes=(1, 1, 1)))
+    assert one_each["between_share"] is None and one_each["silhouette_2d"] is None
+    with pytest.raises(ValueError, match="at least 2"):
+        PC.set_report(cluster_set(sizes=(1,)))
+
+
 def test_distance_to_cnp_and_pairwise():
     ps = cluster_set()
     cnp = ps.theta[0]

@@ -47,6 +47,8 @@ def build(tmp_path, spec, *more):
 
 def test_tiny_set_builds_once_with_checksummed_files_and_metrics(tmp_path, capsys):
     spec = tiny_spec(tmp_path)
+    assert main(["set", "pca", str(spec)]) == 2  # nothing built yet: says so
+    assert "no built job yet" in capsys.readouterr().err
     assert build(tmp_path, spec) == 0
     out = tmp_path / "tiny"
     man = json.loads((out / "manifest.json").read_text())
@@ -72,6 +74,10 @@ def test_tiny_set_builds_once_with_checksummed_files_and_metrics(tmp_path, capsy
     assert main(["set", "status", str(spec), "--markdown"]) == 0
     md = capsys.readouterr().out
     assert "| tpose-A+3D-s1 | test |" in md and "| local x1 | " in md and "3 of 3 jobs done" in md
+    assert main(["set", "pca", str(spec), "--json"]) == 0  # one motion: no split, no silhouette
+    r = json.loads(capsys.readouterr().out)
+    assert r["built"] == r["jobs"] == r["policies"] == 3 and r["motions"] == {"tpose": 3}
+    assert r["silhouette_2d"] is None and r["between_share"] is None and 0 < r["share_k"] <= 1
 
 
 def test_a_killed_build_resumes_and_loses_no_finished_iteration(tmp_path):

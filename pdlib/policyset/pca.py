@@ -443,6 +443,31 @@ def _silhouette_2d(ps, by: str = "motion") -> float | None:
     return silhouette_score(fit_pca(ps, 2).project(ps), lab)
 
 
+def set_report(ps, k: int = 12, threshold: float = 0.8) -> dict:
+    """Fig. 5's numbers and Fig. 3's silhouette for one loaded set (whole or half built), as
+    ``pdlib set pca`` prints them: how many policies of each motion, the share of the variance in
+    the first ``k`` components (all of it when the set has fewer), how many components reach
+    ``threshold``, the motions' means' share and the most any ``k`` components could hold (Ky Fan,
+    :func:`variance_split`), and the 2-D silhouette by motion (None where fewer than two motions
+    or a single policy per motion leave it undefined)."""
+    if not 1 <= int(k):
+        raise ValueError(f"k must be >= 1, got {k}")
+    if len(ps) < 2:
+        raise ValueError(f"the set has {len(ps)} built policy: PCA needs at least 2 (build more jobs)")
+    labels = motion_labels(ps)
+    pca = fit_pca(ps)
+    cum = pca.cumulative()
+    names = sorted(set(labels), key=labels.index)
+    out = dict(policies=len(ps), motions={m: labels.count(m) for m in names}, k=int(k),
+               share_k=_r3(float(cum[min(int(k), len(cum)) - 1])), components_for=pca.components_for(threshold),
+               threshold=threshold, max_components=len(ps) - 1, silhouette_2d=_r3(_silhouette_2d(ps)),
+               between_share=None, bound_k=None)  # fmt: skip
+    if len(names) >= 2 and len(names) < len(ps):  # the means and the spread around them are both defined
+        split = variance_split(ps, labels, k=int(k))
+        out.update(between_share=_r3(split.between), bound_k=_r3(split.bound))
+    return out
+
+
 def check_targets(motion_set, arm_a=None, arm_b=None, *, others=None, min_silhouette: float = 0.5,
                   min_gain: float = 0.3, n_components: int = 12, min_variance: float = 0.8, min_learnt: int = 6,
                   max_fall_rate: float = 0.2, max_tracking_error: float = 0.10) -> TargetReport:  # fmt: skip
