@@ -484,7 +484,8 @@ def _cmd_set(args: argparse.Namespace) -> int:
             extra = (f"falls {r['fall_rate']:.3f}  track {r['tracking_error']:.3f} m  dtw_med {r['dtw_median']}  "
                      f"fmd {r['fmd']}  {r['samples'] / 1e6:.1f}M in {r['train_wall_s'] / 60:.1f} min"
                      + (f" ({r['train_cpu_s'] / 60:.1f} CPU min)" if r.get("train_cpu_s") else "")
-                     + ("  FLAGGED" if r["flagged"] else ""))  # fmt: skip
+                     + ("  FLAGGED" if r["flagged"] else "")
+                     + (f"  (= {r['reused_from']['set']}/{r['reused_from']['job']})" if r.get("reused_from") else ""))  # fmt: skip
         elif "samples" in r:
             extra = f"{r['samples'] / 1e6:.2f}M samples, {r['train_wall_s'] / 60:.1f} min so far"
         print(f"  {r['job']:<22} {r['split']:<5} {r['state']:<8} {extra}")

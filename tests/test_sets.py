@@ -243,15 +243,57 @@ def test_several_specs_build_one_after_the_other_and_a_bad_one_stops_them_before
     ('[[group]]\nbodies = ["A"]\nseeds = [0]\nmotion = "moonwalk"\n', "'motion' must be one of"),
     ('[[group]]\nbodies = ["A"]\nseeds = [0]\n', "appear twice"),
     ('order = "random"\n', "'order' must be one of"),
+    ('reuse = "tiny_other"\n', "'reuse' must be a list"),
+    ('reuse = ["tiny"]\n', "'reuse' must be a list of other sets"),
 ])  # fmt: skip
 def test_bad_specs_name_the_key(tmp_path, capsys, extra, key):
     spec = tiny_spec(tmp_path)
     text = spec.read_text()
-    spec.write_text(extra + text if extra.startswith(("colour", "order")) else text + extra)
+    spec.write_text(extra + text if extra.startswith(("colour", "order", "reuse")) else text + extra)
     assert build(tmp_path, spec) == 2
     err = capsys.readouterr().err
     assert key in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "runs").exists() and not (tmp_path / "tiny").exists()
+
+
+def test_a_set_takes_the_jobs_another_set_trained_the_same_way(tmp_path, capsys):
+    src_spec = tiny_spec(tmp_path)
+    assert build(tmp_path, src_spec) == 0
+    src = tmp_path / "tiny"
+    # the same three jobs under another tag in another set, and one trained otherwise (seed 5)
+    two = tmp_path / "two.toml"
+    body = TINY.format(samples=256).replace('name = "tiny"', f'name = "two"\nreuse = ["{src}"]')
+    body = body.replace("[[group]]\n", '[[group]]\ntag = "re"\n') + '[[group]]\nbodies = ["A"]\nseeds = [5]\n'
+    two.write_text(body)
+    assert main(["set", "build", str(two), "--runs", str(tmp_path / "runs2"), "--no-progress"]) == 0
+    out = tmp_path / "two"
+    man = json.loads((out / "manifest.json").read_text())
+    sets.check_manifest(man, out)  # every file as its entry says
+    reused = {k: e["reused_from"]["job"] for k, e in man["jobs"].items() if "reused_from" in e}
+    assert reused == {"re-tpose-A-s0": "tpose-A-s0", "re-tpose-B-s0": "tpose-B-s0", "re-tpose-A+3D-s1": "tpose-A+3D-s1"}
+    assert sorted(p.name for p in (tmp_path / "runs2").iterdir()) == ["tpose-A-s5"]  # only that one trained
+    assert man["builds"][0]["jobs_finished"] == 1 and man["builds"][0]["jobs_reused"] == 3
+    src_man = json.loads((src / "manifest.json").read_text())
+    for name, job in reused.items():
+        a, b = P.load(out / f"{name}.policy"), P.load(src / f"{job}.policy")
+        assert np.array_equal(a.theta, b.theta) and a.meta["metrics"] == b.meta["metrics"]
+        assert a.meta["set"]["name"] == "two" and a.meta["set"]["job"] == name and a.meta["recipe"]["name"] == name
+        assert a.meta["set"]["reused_from"] == dict(set="tiny", job=job, sha256=src_man["jobs"][job]["sha256"])
+        assert man["jobs"][name]["fall_rate"] == src_man["jobs"][job]["fall_rate"]
+        assert man["jobs"][name]["split"] == src_man["jobs"][job]["split"]
+    capsys.readouterr()
+    assert main(["set", "status", str(two), "--runs", str(tmp_path / "runs2")]) == 0
+    assert "(= tiny/tpose-A-s0)" in capsys.readouterr().out
+    # what reuse rests on: the job trained anew under its own name gives the same policy
+    three = tmp_path / "three.toml"
+    three.write_text(body.replace('name = "two"', 'name = "three"').replace(f'reuse = ["{src}"]', ""))
+    assert main(["set", "build", str(three), "--runs", str(tmp_path / "runs3"), "--no-progress",
+                 "--only", "re-tpose-B-s0"]) == 0  # fmt: skip
+    assert np.array_equal(P.load(tmp_path / "three" / "re-tpose-B-s0.policy").theta, P.load(src / "tpose-B-s0.policy").theta)
+    # a source that is not built is an error before any job
+    (tmp_path / "four.toml").write_text(body.replace('name = "two"', 'name = "four"').replace(str(src), str(tmp_path / "none")))
+    assert main(["set", "build", str(tmp_path / "four.toml"), "--runs", str(tmp_path / "runs4"), "--no-progress"]) == 2
+    assert "has no manifest.json" in capsys.readouterr().err and not (tmp_path / "runs4").exists()
 
 
 def test_the_walk_morph_spec_has_40_train_and_18_test_jobs():

@@ -34,6 +34,13 @@ job whose run folder is locked by a live process is reported as running and left
 builders of one set may run at once (two on one machine, or one per node of a cluster that shares
 the set's folder): each takes the jobs no other one holds, and each finished job is merged into the
 manifest on disk under a lock (``.manifest.lock`` beside it), so no builder's entries are lost.
+
+Reuse: ``reuse = ["other_set", ...]`` takes another set's finished policy for a job that trains
+exactly as one of its jobs did (the same ``pdlib train`` recipe but the name, the same CNP file by
+its SHA-256, a run stopped by its sample budget, the same evaluation) instead of training it
+again: training depends on the recipe, not on the job's name or set (a test trains both ways and
+compares). The copy's metadata names this set and job and keeps ``set.reused_from`` (the source
+set, job and file SHA-256); its manifest entry has ``reused_from`` too.
 """
 
 from __future__ import annotations
@@ -48,6 +55,7 @@ import math
 import os
 import socket
 import sys
+import tempfile
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -59,7 +67,7 @@ MANIFEST = "manifest.json"
 SPLITS = ("train", "test")
 MAX_LOG_ROWS = 200  # rows of the thinned training log kept beside each policy
 TOP_KEYS = {"name", "description", "motion", "cnp", "cnp_lambda", "samples", "max_minutes", "train", "eval",
-            "flag_fall_rate", "group", "order"}  # fmt: skip
+            "flag_fall_rate", "group", "order", "reuse"}  # fmt: skip
 ORDERS = ("spec", "seed")
 """the order jobs are built in: ``spec`` (the groups as written) or ``seed`` (every group's first
 seed, then every group's second, ...: a set interrupted half-way has every motion or body)"""
@@ -143,6 +151,8 @@ class SetSpec:
     """policies that fall in more than this fraction of the evaluation rollouts are flagged"""
     sha256: str = ""
     """of the spec file's text"""
+    reuse: tuple = ()
+    """sets (shipped names or folders) whose finished jobs this set takes where a job trains the same"""
 
     def job(self, name: str) -> Job:
         for j in self.jobs:
@@ -297,12 +307,16 @@ def load_spec(name_or_path: str | Path) -> SetSpec:
         raise SetError(f"{where}: 'order' must be one of {ORDERS}, got {order!r}")
     if order == "seed":
         jobs = sorted(jobs, key=lambda j: j.seed)  # stable: within one seed, the groups as written
+    reuse = raw.get("reuse", [])
+    if not isinstance(reuse, list) or not all(isinstance(r, str) and r for r in reuse) or name in reuse:
+        raise SetError(f"{where}: 'reuse' must be a list of other sets' names or folders, got {reuse!r}")
     names = [j.name for j in jobs]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise SetError(f"{where}: jobs {dup} appear twice (give one of the groups a 'tag')")
     return SetSpec(name=name, path=path, description=str(raw.get("description", "")), jobs=jobs, eval=ev,
-                   flag_fall_rate=float(flag), sha256=hashlib.sha256(text.encode()).hexdigest())  # fmt: skip
+                   flag_fall_rate=float(flag), sha256=hashlib.sha256(text.encode()).hexdigest(),
+                   reuse=tuple(reuse))  # fmt: skip
 
 
 ####################################################################################################
@@ -569,6 +583,65 @@ def _set_info(spec: SetSpec) -> dict:
     return dict(name=spec.name, spec_sha256=spec.sha256, cnp_sha256=sha, flag_fall_rate=spec.flag_fall_rate)
 
 
+def _recipe_key(rec: dict) -> str:
+    """A recipe without what does not change the policy (its name, the code version's label)."""
+    return json.dumps({k: v for k, v in rec.items() if k not in ("name", "code_version")}, sort_keys=True)
+
+
+def job_recipe_key(job: Job) -> str:
+    """:func:`_recipe_key` of the recipe ``pdlib train`` would store for ``job``."""
+    from pdlib.rl.train_args import parse_train_args, train_recipe
+
+    return _recipe_key(train_recipe(parse_train_args(job.argv("run")[1:])))
+
+
+def _reuse_index(spec: SetSpec, info: dict) -> dict[str, tuple[str, Path, dict]]:
+    """recipe key -> (source set name, its folder, its manifest entry) over ``spec.reuse``: the
+    finished jobs that stopped at their sample budget, were evaluated as ``spec`` evaluates and
+    were trained from the CNP file this set's jobs would use (by SHA-256)."""
+    from pdlib.rl.policy import file_sha256, read_meta
+
+    index: dict = {}
+    for src in spec.reuse:
+        folder = Path(src) if Path(src).is_dir() else data_dir() / "policies" / src
+        if not (folder / MANIFEST).is_file():
+            raise SetError(f"set {spec.name}: 'reuse' names {src!r}, which has no {MANIFEST} (at {folder}): build it "
+                           f"first or take it out of the spec")  # fmt: skip
+        man = json.loads((folder / MANIFEST).read_text())
+        for e in man["jobs"].values():
+            want = info["cnp_sha256"].get(e.get("cnp"))
+            if e.get("stopped_by") != "samples" or e.get("eval") != spec.eval or (want and e.get("cnp_sha256") != want):
+                continue
+            f = folder / e["file"]
+            if not f.is_file() or file_sha256(f) != e["sha256"]:
+                continue  # a missing or changed file is not reused (its own set's builder reports it)
+            rec = read_meta(f).get("recipe")
+            if rec is not None:
+                index.setdefault(_recipe_key(rec), (man.get("set", folder.name), folder, e))
+    return index
+
+
+def _reused(job: Job, info: dict, src: tuple[str, Path, dict]) -> dict:
+    """``job``'s result made from a source set's finished policy: the file with its metadata
+    naming this set and job, the source's log, and its manifest entry (as :func:`run_job` returns)."""
+    from pdlib.rl import policy as P
+
+    name, folder, e = src
+    pol = P.load(folder / e["file"])
+    meta = {k: v for k, v in pol.meta.items() if k != "format_version"}
+    came = dict(set=name, job=e["job"], sha256=e["sha256"])
+    meta.update(name=job.name, recipe=dict(meta["recipe"], name=job.name),
+                set=dict(info, job=job.name, split=job.split, reused_from=came))
+    with tempfile.TemporaryDirectory() as d:
+        blob = P.save(Path(d) / e["file"], pol.actor, meta).read_bytes()
+    log = folder / f"{e['job']}.log.csv"
+    entry = dict(e, job=job.name, split=job.split, file=f"{job.name}.policy", sha256=hashlib.sha256(blob).hexdigest(),
+                 condition=job.condition(), flagged=bool(e["fall_rate"] > info["flag_fall_rate"]),
+                 host=socket.gethostname(), finished_at=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                 job_wall_s=0.0, train_seconds_this_call=0.0, reused_from=came)  # fmt: skip
+    return {"job": job.name, "entry": entry, "policy": blob, "log": log.read_text() if log.is_file() else ""}
+
+
 def status(spec: SetSpec, out: str | Path | None = None, runs: str | Path | None = None) -> list[dict]:
     """One row per job: ``state`` (done / running / started / todo) and, when done, its metrics."""
     out = Path(out) if out else spec.default_out()
@@ -590,7 +663,7 @@ def status(spec: SetSpec, out: str | Path | None = None, runs: str | Path | None
         if e is not None:
             row.update({k: e.get(k) for k in ("fall_rate", "tracking_error", "dtw_median", "fmd", "samples",
                                               "train_wall_s", "train_cpu_s", "job_wall_s", "train_seconds_this_call",
-                                              "flagged")})  # fmt: skip
+                                              "flagged", "reused_from")})  # fmt: skip
         elif state in ("running", "started") and (run_dir / "log.csv").exists():
             with contextlib.suppress(Exception):
                 last = (run_dir / "log.csv").read_text().strip().splitlines()[-1].split(",")
@@ -682,11 +755,12 @@ def build(spec: SetSpec, workers: int = 1, ray: bool = False, ray_address: str |
             note(f"job {res['job']} skipped: {res['skipped']}")
             return
         e = res["entry"]
-        session["jobs_finished"] += 1
+        count = "jobs_reused" if "reused_from" in e else "jobs_finished"
+        session[count] = session.get(count, 0) + 1
         session["wall_s"] = round(time.time() - t0, 1)
         merged = _merge_entry(spec, out, res, session)
         if merged is None:
-            session["jobs_finished"] -= 1
+            session[count] -= 1
             note(f"job {e['job']} skipped: another builder wrote it first")
             return
         man.clear()
@@ -695,6 +769,13 @@ def build(spec: SetSpec, workers: int = 1, ray: bool = False, ray_address: str |
             bar.update(1)
             bar.set_postfix(last=e["job"], fall=f"{e['fall_rate']:.3f}", refresh=False)
 
+    if spec.reuse:  # jobs another set already trained the same way: taken, not trained
+        index = _reuse_index(spec, info)
+        for j in list(todo):
+            src = index.get(job_recipe_key(j))
+            if src is not None:
+                finish(_reused(j, info, src))
+                todo.remove(j)
     args = [(j, info, runs, threads, spec.eval, str(out / MANIFEST)) for j in todo]
     try:
         if ray:
@@ -748,7 +829,8 @@ def report_markdown(spec: SetSpec, out: str | Path | None = None) -> str:
              "|---|---|---|---|---|---|"]  # fmt: skip
     for b in man["builds"]:
         rate = 3600 * b["jobs_finished"] / b["wall_s"] if b["wall_s"] else float("nan")
-        lines.append(f"| {b['started']} | {b['runner']} | {b['threads_per_job']} | {b['jobs_finished']} | "
+        reused = f" (+{b['jobs_reused']} reused)" if b.get("jobs_reused") else ""
+        lines.append(f"| {b['started']} | {b['runner']} | {b['threads_per_job']} | {b['jobs_finished']}{reused} | "
                      f"{b['wall_s'] / 60:.1f} min | {rate:.1f} |")  # fmt: skip
     done = [j for j in spec.jobs if j.name in man["jobs"]]
     gait = any("forward_speed" in man["jobs"][j.name] for j in done)  # a column once some job has it
@@ -762,8 +844,10 @@ def report_markdown(spec: SetSpec, out: str | Path | None = None) -> str:
     for j in done:
         e = man["jobs"][j.name]
         flag = " (flagged)" if e.get("flagged") else ""
+        came = e.get("reused_from")
+        name = f"{j.name} (= {came['set']}/{came['job']})" if came else j.name
         speed = f" {fmt(e.get('forward_speed'), 2)} ({fmt(e.get('ref_forward_speed'), 2)}) |" if gait else ""
-        lines.append(f"| {j.name} | {j.split} | {100 * e['fall_rate']:.1f} %{flag} | {fmt(e['tracking_error'], 3)} | "
+        lines.append(f"| {name} | {j.split} | {100 * e['fall_rate']:.1f} %{flag} | {fmt(e['tracking_error'], 3)} | "
                      f"{fmt(e.get('dtw_median'), 2)} | {fmt(e.get('fmd'), 2)} | {e['samples'] / 1e6:.1f}M | "
                      f"{e['train_wall_s'] / 60:.1f} |{speed}")  # fmt: skip
     return "\n".join(lines) + "\n"
