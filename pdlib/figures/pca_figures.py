@@ -341,7 +341,7 @@ def fig05_explained_variance(profile: str, data: PCAData | None = None) -> list[
     ax.text(12.3, 5, "12 PCs (paper)", fontsize=7, color="grey")
     ax.set_xlabel("principal components"), ax.set_ylabel("cumulative explained variance (%)")
     ax.set_ylim(0, 101)
-    ax.legend(fontsize=6, loc="center right")
+    ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the curves, not over them
     what = "cf. paper Fig. 5" if not data.preview else "NOT paper Fig. 5's data"
     src = textwrap.fill(data.source, 100)  # a long list of arms: wrapped, not a figure wider than its plot
     ax.set_title(f"Cumulative explained variance ({what})\n{src}", fontsize=9,
