@@ -499,9 +499,10 @@ def _cmd_set(args: argparse.Namespace) -> int:
 def _set_pca(spec, args: argparse.Namespace) -> int:
     from pdlib.policyset import dataset
     from pdlib.policyset import pca as PC
+    from pdlib.policyset.builder import MANIFEST
 
     folder = Path(args.out or spec.default_out())
-    if not (folder / "manifest.json").is_file():
+    if not (folder / MANIFEST).is_file():
         raise FileNotFoundError(f"set {spec.name} has no built job yet ({folder}): build some with "
                                 f"`pdlib set build {spec.name}`")  # fmt: skip
     ps = dataset.load([folder], split=None)  # every built job, train and test, whatever its falls

@@ -355,6 +355,26 @@ def built_jobs(name_or_path: str | Path) -> tuple[int, int, dict[str, int]]:
     return len(done), len(spec.jobs), dict(Counter(j.motion for j in done))
 
 
+def set_folder(name: str | Path, out: str | Path | None = None) -> Path:
+    """The folder of a built set: ``name`` is a ``manifest.json``, a folder holding one, or a spec
+    (a shipped set's name or a ``.toml``) whose folder is ``out`` or its default. FileNotFoundError,
+    saying what to do, where there is no such set or it has no manifest yet."""
+    p = Path(name)
+    if p.name == MANIFEST and p.is_file():
+        return p.parent
+    if (p / MANIFEST).is_file():
+        return p
+    try:
+        folder = Path(out) if out else load_spec(name).default_out()
+    except FileNotFoundError:
+        raise FileNotFoundError(f"no set {str(name)!r}: give a shipped set's name, a set folder or its "
+                                f"{MANIFEST}") from None  # fmt: skip
+    if not (folder / MANIFEST).is_file():
+        raise FileNotFoundError(f"set {str(name)!r} has no {folder / MANIFEST} yet: build it with "
+                                f"`pdlib set build {name}`")  # fmt: skip
+    return folder
+
+
 def check_manifest(man: dict, out: str | Path) -> None:
     """Every finished job's file is present and has the SHA-256 the manifest recorded."""
     from pdlib.rl.policy import file_sha256
@@ -603,10 +623,11 @@ def _reuse_index(spec: SetSpec, info: dict) -> dict[str, tuple[str, Path, dict]]
 
     index: dict = {}
     for src in spec.reuse:
-        folder = Path(src) if Path(src).is_dir() else data_dir() / "policies" / src
-        if not (folder / MANIFEST).is_file():
-            raise SetError(f"set {spec.name}: 'reuse' names {src!r}, which has no {MANIFEST} (at {folder}): build it "
-                           f"first or take it out of the spec")  # fmt: skip
+        try:
+            folder = set_folder(src)
+        except FileNotFoundError as e:
+            raise SetError(f"set {spec.name}: 'reuse' names {src!r}, which has no {MANIFEST} ({e}); build it first "
+                           f"or take it out of the spec") from None  # fmt: skip
         man = json.loads((folder / MANIFEST).read_text())
         for e in man["jobs"].values():
             want = info["cnp_sha256"].get(e.get("cnp"))

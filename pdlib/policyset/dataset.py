@@ -269,7 +269,7 @@ def load(names, split: str | None = "train", max_fall_rate: float | None = None,
 
     from pdlib.rl import policy as P
     from pdlib.body.character import Morphology
-    from pdlib.policyset.builder import MANIFEST, SetError, check_manifest, load_spec
+    from pdlib.policyset.builder import MANIFEST, SetError, check_manifest, set_folder
 
     if split not in ("train", "test", None):
         raise ValueError(f"split must be 'train', 'test' or None, got {split!r}")
@@ -278,20 +278,7 @@ def load(names, split: str | None = "train", max_fall_rate: float | None = None,
     names = [names] if isinstance(names, (str, Path)) else list(names)
     thetas, metas, entries, layout, origin = [], [], [], None, None
     for name in names:
-        p = Path(name)
-        if p.name == MANIFEST and p.is_file():
-            folder = p.parent
-        elif (p / MANIFEST).is_file():
-            folder = p
-        else:
-            try:
-                folder = Path(out) if out else load_spec(name).default_out()
-            except FileNotFoundError:
-                raise FileNotFoundError(f"no set {str(name)!r}: give a shipped set's name, a set folder or its "
-                                        f"{MANIFEST}") from None  # fmt: skip
-        if not (folder / MANIFEST).is_file():
-            raise FileNotFoundError(f"set {str(name)!r} has no {folder / MANIFEST} yet: build it with "
-                                    f"`pdlib set build {name}`")  # fmt: skip
+        folder = set_folder(name, out)
         try:
             man = json.loads((folder / MANIFEST).read_text())
         except json.JSONDecodeError as e:
