@@ -29,7 +29,9 @@ Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et 
   literally, `lambda = 0.02` inside the loss that Adam normalises (`motions_adam`), where pdlib's
   default applies the pull as a decoupled step beside Adam's; (f) the same at a tenth of it,
   `lambda = 0.002` inside Adam (`motions_adam_weak`); and (g) arm (e) started from the motion
-  set's own walk instead of the T-pose (`motions_walkcnp`).
+  set's own walk instead of the T-pose (`motions_walkcnp`); (h) the whole motion set made as (g),
+  8 motions x 5 seeds from the walk (`motions_fromwalk`, the paper's Sec. 6.4 choice of a walk as
+  the CNP; arm (g)'s 12 jobs are its own).
 
 **Time on a laptop CPU:** `quick` under a minute (the preview data, a 0.5 s video; 30 s measured
 on a busy 2-core machine); `full` about 1-2 minutes (all the data there is, 3 s videos; 72 s
@@ -41,7 +43,7 @@ components account for 80 % of the variation" (Fig. 5).
 
 **Which data this notebook shows.** The motion set (`pdlib/data/sets/motions.toml`: walk,
 walk_slow, walk_fast, run, punch, kick, crawl, jump x 5 seeds from the T-pose CNP) and its ablation
-(`motions_ablation.toml`, `motions_pull.toml` for arm (d), `motions_adam.toml` for arm (e), `motions_adam_weak.toml` for arm (f), `motions_walkcnp.toml` for arm (g)). The motion set is built and
+(`motions_ablation.toml`, `motions_pull.toml` for arm (d), `motions_adam.toml` for arm (e), `motions_adam_weak.toml` for arm (f), `motions_walkcnp.toml` for arm (g), `motions_fromwalk.toml` for arm (h)). The motion set is built and
 shipped (40 policies); each arm of the ablation is drawn once all its jobs are built (arm (a) first). The `full` profile
 draws the motion set; a checkout where it is not complete (and always `quick`) draws instead a
 **preview** made of shipped policies (the base policies trained from the T-pose CNP, and walks
@@ -125,7 +127,7 @@ md(r"""
 
 `pdlib.figures.pca_figures.pca_data` picks the arms: with the motion set built, arm (c) (the set
 itself) and, if built, arms (a) and (b) of `motions_ablation`, (d) of `motions_pull`, (e) of `motions_adam`, (f) of
-`motions_adam_weak` and (g) of `motions_walkcnp`;
+`motions_adam_weak`, (g) of `motions_walkcnp` and (h) of `motions_fromwalk`;
 otherwise the preview. Each arm
 gets its own PCA (`pdlib.policyset.pca.fit_pca`, the same PCA the motion-combination model's
 condition uses). The table gives every motion's 256-rollout evaluation from the manifest (or
@@ -189,7 +191,7 @@ md(r"""
 
 `pdlib.policyset.pca.check_targets` computes the issue's targets from the sets: silhouette of the
 motion set's labels in 2-D >= 0.5 and >= 0.3 above arm (a) on the same motions (arms (b), (d), (e),
-(f) and (g) reported); 12 components >= 80 % of the variance (and how many reach 80 % on each arm); at least
+(f), (g) and (h) reported); 12 components >= 80 % of the variance (and how many reach 80 % on each arm); at least
 6 motions learnt (median falls <= 20 %). On the preview these numbers are computed by the same
 code but are **not** the targets' data.
 

@@ -103,11 +103,15 @@ SET_ARMS = {
     "e": ("motions_adam", "(e) T-pose start, lambda 0.02 inside Adam", "motions_adam (the pull inside Adam)"),
     "f": ("motions_adam_weak", "(f) T-pose start, lambda 0.002 inside Adam", "motions_adam_weak (a tenth of it)"),
     "g": ("motions_walkcnp", "(g) walk start, lambda 0.02 inside Adam", "motions_walkcnp (from the set's walk)"),
+    "h": ("motions_fromwalk", "(h) walk start, lambda 0.02 inside Adam: 8 motions x 5 seeds",
+          "motions_fromwalk (the motion set as (g))"),
 }
 """arms not in the paper, each its own set, drawn once every job of it is built: ``{key: (set, title,
 words in the source line)}`` (docs/training-notes.md: (d) a pull that acts within a job, (e) the
 paper's loss read literally, its CNP term inside Adam's gradient, (f) the same at a tenth of (e)'s lambda,
-(g) (e)'s pull from the motion set's walk ``motions/walk-A-s0`` instead of the T-pose)"""
+(g) (e)'s pull from the motion set's walk ``motions/walk-A-s0`` instead of the T-pose, (h) the whole
+motion set made as (g): its 8 motions x 5 seeds, arm (g)'s 12 jobs reused, the paper's Sec. 6.4 choice of
+a walk as the CNP)"""
 
 _ABLATION_ARM = {"a": lambda cnp, lam: cnp == "none", "b": lambda cnp, lam: cnp != "none" and lam == 0}
 """which jobs of ``motions_ablation`` make each arm: (a) random init (no CNP), (b) the CNP as the
