@@ -481,8 +481,9 @@ def _cmd_set(args: argparse.Namespace) -> int:
     for r in rows:
         extra = ""
         if r["state"] == "done":
-            extra = (f"falls {r['fall_rate']:.3f}  track {r['tracking_error']:.3f} m  dtw_med {r['dtw_median']}  "
-                     f"fmd {r['fmd']}  {r['samples'] / 1e6:.1f}M in {r['train_wall_s'] / 60:.1f} min"
+            num = lambda v, f: "n/a" if v is None else format(v, f)  # noqa: E731
+            extra = (f"falls {r['fall_rate']:.3f}  track {r['tracking_error']:.3f} m  dtw_med {num(r['dtw_median'], '.3f')}  "
+                     f"fmd {num(r['fmd'], '.1f')}  {r['samples'] / 1e6:.1f}M in {r['train_wall_s'] / 60:.1f} min"
                      + (f" ({r['train_cpu_s'] / 60:.1f} CPU min)" if r.get("train_cpu_s") else "")
                      + ("  FLAGGED" if r["flagged"] else "")
                      + (f"  (= {r['reused_from']['set']}/{r['reused_from']['job']})" if r.get("reused_from") else ""))  # fmt: skip
