@@ -507,13 +507,20 @@ def _set_pca(spec, args: argparse.Namespace) -> int:
         raise FileNotFoundError(f"set {spec.name} has no built job yet ({folder}): build some with "
                                 f"`pdlib set build {spec.name}`")  # fmt: skip
     ps = dataset.load([folder], split=None)  # every built job, train and test, whatever its falls
-    r = dict(set=spec.name, built=len(ps), jobs=len(spec.jobs), **PC.set_report(ps, k=args.k))
+    built = len(ps)
+    if args.like:  # the same (motion, seed) pairs as another set's built jobs: like with like
+        ps = PC.subset_like(ps, dataset.load([args.like], split=None))
+        if len(ps) < 2:
+            raise ValueError(f"set {spec.name} has {len(ps)} built job of the motions and seeds built in "
+                             f"{args.like}: PCA needs at least 2")  # fmt: skip
+    r = dict(set=spec.name, built=built, jobs=len(spec.jobs), like=args.like, **PC.set_report(ps, k=args.k))
     if args.json:
         print(json.dumps(r))
         return 0
     n = ", ".join(f"{m} {c}" for m, c in r["motions"].items())
     comps = r["components_for"]
-    print(f"set {spec.name}: {r['built']} of {r['jobs']} jobs built ({n})")
+    like = f"; on the {r['policies']} of the motions and seeds built in {args.like}" if args.like else ""
+    print(f"set {spec.name}: {r['built']} of {r['jobs']} jobs built{like} ({n})")
     print(f"  first {r['k']} components: {100 * r['share_k']:.1f} % of the variance; "
           f"{100 * r['threshold']:.0f} % at {comps} components (of at most {r['max_components']})")
     if r["between_share"] is not None:
@@ -552,6 +559,8 @@ def _add_set(sub) -> None:
         else:
             q.add_argument("--json", action="store_true", help="print one JSON object per set")
             q.add_argument("--k", type=pos_int, default=12, help="the components whose share is reported (paper: 12)")
+            q.add_argument("--like", default=None, metavar="SET",
+                           help="only the jobs whose motion and seed SET has built (compare two sets on the same jobs)")
         q.set_defaults(func=_cmd_set)
 
 

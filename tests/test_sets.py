@@ -284,6 +284,9 @@ def test_a_set_takes_the_jobs_another_set_trained_the_same_way(tmp_path, capsys)
     capsys.readouterr()
     assert main(["set", "status", str(two), "--runs", str(tmp_path / "runs2")]) == 0
     assert "(= tiny/tpose-A-s0)" in capsys.readouterr().out
+    assert main(["set", "pca", str(two), "--like", str(src), "--json"]) == 0  # on tiny's (motion, seed) pairs only
+    r = json.loads(capsys.readouterr().out)
+    assert (r["built"], r["policies"], r["like"]) == (4, 3, str(src))  # tpose-A-s5: seed 5 is not built in tiny
     # what reuse rests on: the job trained anew under its own name gives the same policy
     three = tmp_path / "three.toml"
     three.write_text(body.replace('name = "two"', 'name = "three"').replace(f'reuse = ["{src}"]', ""))
