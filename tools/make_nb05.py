@@ -263,8 +263,9 @@ md(r"""
 3. `gait.step_frequency` reads the feet's signed distance along the heading. Plot
    `gait.feet_signal` for a rollout at s = 0 and s = 1: how do the two cadences look?
 4. Paper §6.4 regularises the fast walk towards the walk. `motions_fromwalk` does that for every
-   motion (notebook 01's arm (h)). Load two of its policies, e.g.
-   `IP.set_policies("motions_fromwalk")`'s `walk-A-s0` and `run-A-s0`, and measure
+   motion (notebook 01's arm (h)). Load two of its policies
+   (`files = dict(IP.set_policies("motions_fromwalk"))`, then `P.load(files["walk-A-s0"])` and
+   `files["run-A-s0"]`), and measure
    `IP.weight_policy(a, b, s)` at a few s with `IP.measure_point`; then the motion set's pair. Does
    the line between a walk and a run stay standing? (`python tools/centre_probe.py` measures it for
    several pairs and the clusters' weight means; docs/diffusion-notes.md has its numbers.)
