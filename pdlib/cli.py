@@ -486,15 +486,28 @@ def _cmd_set(args: argparse.Namespace) -> int:
                      f"fmd {num(r['fmd'], '.1f')}  {r['samples'] / 1e6:.1f}M in {r['train_wall_s'] / 60:.1f} min"
                      + (f" ({r['train_cpu_s'] / 60:.1f} CPU min)" if r.get("train_cpu_s") else "")
                      + ("  FLAGGED" if r["flagged"] else "")
-                     + (f"  (= {r['reused_from']['set']}/{r['reused_from']['job']})" if r.get("reused_from") else ""))  # fmt: skip
+                     + ("  reused" if r.get("reused_from") else ""))  # fmt: skip
         elif "samples" in r:
             extra = f"{r['samples'] / 1e6:.2f}M samples, {r['train_wall_s'] / 60:.1f} min so far"
         print(f"  {r['job']:<22} {r['split']:<5} {r['state']:<8} {extra}")
+    _print_reused(rows)
     left = sets.time_left(rows, workers=2)
     if left is not None and left["jobs_left"] > 0:
         print(f"about {left['minutes']:.0f} min left with 2 workers ({2 * left['minutes']:.0f} with 1): "
               f"{left['jobs_left']:.1f} jobs of a median {left['median_job_minutes']:.1f} min")  # fmt: skip
     return 0
+
+
+def _print_reused(rows: list[dict]) -> None:
+    """One line per set that lent files: how many, and the first job's name there (``--json`` names each)."""
+    by_set: dict[str, list[tuple[str, str]]] = {}
+    for r in rows:
+        if r.get("reused_from"):
+            by_set.setdefault(r["reused_from"]["set"], []).append((r["job"], r["reused_from"]["job"]))
+    for src, pairs in by_set.items():
+        job, theirs = pairs[0]
+        print(f"reused: {len(pairs)} file(s) of jobs trained the same way in {src} (e.g. {job} = {src}/{theirs}; "
+              "--json names each)")
 
 
 def _set_pca(spec, args: argparse.Namespace) -> int:

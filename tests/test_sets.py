@@ -283,7 +283,9 @@ def test_a_set_takes_the_jobs_another_set_trained_the_same_way(tmp_path, capsys)
         assert man["jobs"][name]["split"] == src_man["jobs"][job]["split"]
     capsys.readouterr()
     assert main(["set", "status", str(two), "--runs", str(tmp_path / "runs2")]) == 0
-    assert "(= tiny/tpose-A-s0)" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "reused: 3 file(s) of jobs trained the same way in tiny (e.g. re-tpose-A-s0 = tiny/tpose-A-s0;" in text
+    assert sum(line.rstrip().endswith(" reused") for line in text.splitlines()) == 3
     assert main(["set", "pca", str(two), "--like", str(src), "--json"]) == 0  # on tiny's (motion, seed) pairs only
     r = json.loads(capsys.readouterr().out)
     assert (r["built"], r["policies"], r["like"]) == (4, 3, str(src))  # tpose-A-s5: seed 5 is not built in tiny
