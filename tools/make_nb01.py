@@ -30,8 +30,9 @@ Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et 
   default applies the pull as a decoupled step beside Adam's; (f) the same at a tenth of it,
   `lambda = 0.002` inside Adam (`motions_adam_weak`); and (g) arm (e) started from the motion
   set's own walk instead of the T-pose (`motions_walkcnp`); (h) the whole motion set made as (g),
-  8 motions x 5 seeds from the walk (`motions_fromwalk`, the paper's Sec. 6.4 choice of a walk as
-  the CNP; arm (g)'s 12 jobs are its own).
+  8 motions x 5 seeds from the walk (`motions_fromwalk`; arm (g)'s 12 jobs are its own). The paper
+  makes its motion set from the T-pose and uses a walk as the CNP only for its fast walk (Sec. 6.4,
+  Figs. 22-23); (h) carries that choice over to every motion.
 
 **Time on a laptop CPU:** `quick` under a minute (the preview data, a 0.5 s video; 30 s measured
 on a busy 2-core machine); `full` about 1-2 minutes (all the data there is, 3 s videos; 72 s

@@ -110,8 +110,8 @@ SET_ARMS = {
 words in the source line)}`` (docs/training-notes.md: (d) a pull that acts within a job, (e) the
 paper's loss read literally, its CNP term inside Adam's gradient, (f) the same at a tenth of (e)'s lambda,
 (g) (e)'s pull from the motion set's walk ``motions/walk-A-s0`` instead of the T-pose, (h) the whole
-motion set made as (g): its 8 motions x 5 seeds, arm (g)'s 12 jobs reused, the paper's Sec. 6.4 choice of
-a walk as the CNP)"""
+motion set made as (g): its 8 motions x 5 seeds, arm (g)'s 12 jobs reused; the paper's walk CNP of
+Sec. 6.4, which it uses for the fast walk alone, carried over to every motion)"""
 
 _ABLATION_ARM = {"a": lambda cnp, lam: cnp == "none", "b": lambda cnp, lam: cnp != "none" and lam == 0}
 """which jobs of ``motions_ablation`` make each arm: (a) random init (no CNP), (b) the CNP as the
