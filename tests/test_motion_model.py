@@ -149,6 +149,15 @@ def test_end_policies_name_the_build_command_when_missing(tiny):
         MM.end_policies(spec, "walk", "punch", seed=3)
 
 
+def test_the_figures_are_measured_on_the_set_the_model_was_trained_on(tiny):
+    _, _, model = tiny
+    assert MM.trained_on(model) == "tiny_motions"  # from its policies' metadata, kept in the checkpoint
+    assert MM.model_dir("full", "motions_fromwalk").name == "dm_motions_fromwalk_full"
+    assert MM.model_dir("full") == MM.model_dir("full", MM.MOTION_SET)
+    with pytest.raises(ValueError, match="trained on the set tiny_motions, not motions: pass set_name='tiny_motions'"):
+        MM.make_fig13_16("quick", model=model, set_name="motions")
+
+
 def test_several_ddim_seeds_are_pooled_point_by_point(tiny, monkeypatch):
     """With samples = 2 each seed's condition path is measured, and pooled: at each s the fall
     rate of all their rollouts and the median over all that stood; the check reads the pool and

@@ -73,9 +73,10 @@ at step 4400, 0.10-0.15 away and 0-6 %. On 18 (session 15), 5000 steps left them
 The full set (40) may need more: ``tools/motion_model_probe.py`` measures it"""
 
 
-def model_dir(profile: str) -> Path:
-    """``runs/dm_motions_<profile>``: where the motion model is kept."""
-    return MO.runs_dir() / f"dm_{MOTION_SET}_{profile}"
+def model_dir(profile: str, set_name: str = MOTION_SET) -> Path:
+    """``runs/dm_<set>_<profile>`` (``runs/dm_motions_<profile>`` for the motion set): where the
+    motion model of a set is kept."""
+    return MO.runs_dir() / f"dm_{set_name}_{profile}"
 
 
 def motion_model(profile: str | None = None, set_name=MOTION_SET, out_dir=None, retrain: bool = False,
@@ -471,22 +472,42 @@ def report(results: list[dict], pca, own: list[dict] | None = None) -> dict:
     return out
 
 
-def make_fig13_16(profile: str, model=None) -> list[Path]:
+def trained_on(model) -> str | None:
+    """The one set a motion model's training policies came from (from their metadata), or None
+    when the model does not say (a synthetic set, an older checkpoint) or names several."""
+    sets = {m.get("set") for m in (MO._as_model(model).train_set.meta or [])} - {None}
+    return sets.pop() if len(sets) == 1 else None
+
+
+def make_fig13_16(profile: str, model=None, set_name: str | None = None) -> list[Path]:
     """Train (or load) the motion model, measure every path (cached in ``runs/interpolation``),
     draw Figs. 13-14 and 16, film Fig. 14 and write the report. ``model``: a motion model (or its
-    checkpoint) to measure instead, e.g. a probe's (``tools/motion_model_paths.py``)."""
+    checkpoint) to measure instead, e.g. a probe's (``tools/motion_model_paths.py``).
+    ``set_name``: the motion set whose model it is (another arm, e.g. ``motions_fromwalk``): the
+    model trained on it, its seed-0 policies as the direct paths' ends, its PCA for Fig. 16; the
+    fine-tunings of the motion set's walk (:func:`ft_lines`) are drawn for the motion set alone.
+    None: the set the given model was trained on (:func:`trained_on`), else the motion set; a set
+    that is not the given model's is a ValueError."""
     import matplotlib.pyplot as plt
 
     from pdlib.config import atomic_path, figures_dir
 
     profile = get_profile(profile)
-    model = motion_model(profile, out_dir=model_dir(profile)) if model is None else MO._as_model(model)
+    if model is None:
+        set_name = set_name or MOTION_SET
+        model = motion_model(profile, set_name=set_name, out_dir=model_dir(profile, set_name))
+    model = MO._as_model(model)
+    own = trained_on(model)
+    if set_name is None:
+        set_name = own or MOTION_SET
+    elif own is not None and own != set_name:
+        raise ValueError(f"this motion model was trained on the set {own}, not {set_name}: pass set_name={own!r}")
     pairs = PAIRS[:1] if profile == "quick" else PAIRS
-    res = paths(model, profile, pairs, cache=MO.runs_dir() / "interpolation")
+    res = paths(model, profile, pairs, set_name=set_name, cache=MO.runs_dir() / "interpolation")
     fig, png = IP.plot_paths([r for r in res if r["method"] != "condition_seed"], "fig13_14_interpolation")
     plt.close(fig)
-    pca, ps, labels = set_pca()
-    fig, png16 = fig16(res, pca, ps, labels, extra=ft_lines())
+    pca, ps, labels = set_pca(set_name)
+    fig, png16 = fig16(res, pca, ps, labels, extra=ft_lines() if set_name == MOTION_SET else ())
     plt.close(fig)
     rep = report(res, pca, own_precision(model))
     out = figures_dir() / REPORT
