@@ -423,7 +423,7 @@ def test_the_motion_set_with_its_ablation_and_pull_arms(monkeypatch, figdir):
     monkeypatch.setattr(F, "set_built", lambda name: name == "motions_pull")  # motions_adam half built: not drawn
     monkeypatch.setattr(F, "ablation_arms_built", lambda: {"a"})  # arm (a) complete, (b) not: (a) alone
     data = F.pca_data("quick", "motions")
-    assert list(data.arms) == ["c", "a", "d"] and "its ablation's arm (a) and" in data.source
+    assert list(data.arms) == ["c", "a", "d"] and "the motion set, its ablation's arm (a) and motions_pull" in data.source
     assert "motions_adam" not in data.source
     monkeypatch.setattr(F, "ablation_arms_built", lambda: {"a", "b"})
     data = F.pca_data("quick", "motions")
@@ -433,8 +433,11 @@ def test_the_motion_set_with_its_ablation_and_pull_arms(monkeypatch, figdir):
     assert path.stat().st_size > 10_000
     monkeypatch.setattr(F, "set_built", lambda name: name in ("motions_pull", "motions_adam"))
     data = F.pca_data("quick", "motions")
-    assert list(data.arms) == ["c", "a", "b", "d", "e"] and data.source.count(" and motions_") == 2
+    assert list(data.arms) == ["c", "a", "b", "d", "e"] and "arms (a, b), motions_pull (lambda 0.2) and motions_adam (" in data.source
     assert "inside Adam" in data.arms["e"].title and data.arms["e"].cnp == "base/tpose"
+    monkeypatch.setattr(F, "set_built", lambda name: name in ("motions_pull", "motions_walkcnp"))
+    assert F.pca_data("quick", "motions").arms["g"].cnp == "motions/walk-A-s0"  # its spec's CNP, not the T-pose
+    monkeypatch.setattr(F, "set_built", lambda name: name in ("motions_pull", "motions_adam"))
     (path,) = F.fig03_pca_clusters("quick", data)  # five panels: two rows of three
     import matplotlib.image as mpimg
 

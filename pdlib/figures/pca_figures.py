@@ -181,14 +181,18 @@ def pca_data(profile: str | None = None, source: str = "auto") -> PCAData:
                     arms[key] = _set_arm(key, title, ab.subset(rows), cnp)
         for key, (name, title, _) in SET_ARMS.items():  # not in the paper (SET_ARMS)
             if set_built(name):
-                arms[key] = _set_arm(key, title, dataset.load(name, split=None, cond="motion"), "base/tpose")
+                cnp = builder.load_spec(name).jobs[0].cnp  # base/tpose, or motions/walk-A-s0 for (g) and (h)
+                arms[key] = _set_arm(key, title, dataset.load(name, split=None, cond="motion"), cnp)
         n = sum(len(x.ps) for x in arms.values())
         total = len(builder.load_spec("motions").jobs)
-        src = "the motion set" + ("" if len(c) == total else f" ({len(c)} of {total} built)")
+        parts = ["the motion set" + ("" if len(c) == total else f" ({len(c)} of {total} built)")]
         abl = [k for k in "ab" if k in arms]
-        src += (f" and its ablation's arm{'s' * (len(abl) > 1)} ({', '.join(abl)})" if abl
-                else " (no ablation arm complete yet)")  # fmt: skip
-        src += "".join(f" and {words}" for key, (_, _, words) in SET_ARMS.items() if key in arms)
+        if abl:
+            parts.append(f"its ablation's arm{'s' * (len(abl) > 1)} ({', '.join(abl)})")
+        else:
+            parts[0] += " (no ablation arm complete yet)"
+        parts += [words for key, (_, _, words) in SET_ARMS.items() if key in arms]
+        src = parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " and " + parts[-1]
         return PCAData(arms, False, f"{src}: {n} policies")
     base = P.shipped_policies_dir() / "base"
     wm = P.shipped_policies_dir() / "walk_morph"
