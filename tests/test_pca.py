@@ -435,14 +435,13 @@ def test_the_motion_set_with_its_ablation_and_pull_arms(monkeypatch, figdir):
     data = F.pca_data("quick", "motions")
     assert list(data.arms) == ["c", "a", "b", "d", "e"] and "arms (a, b), motions_pull (lambda 0.2) and motions_adam (" in data.source
     assert "inside Adam" in data.arms["e"].title and data.arms["e"].cnp == "base/tpose"
-    monkeypatch.setattr(F, "set_built", lambda name: name in ("motions_pull", "motions_walkcnp"))
-    assert F.pca_data("quick", "motions").arms["g"].cnp == "motions/walk-A-s0"  # its spec's CNP, not the T-pose
-    monkeypatch.setattr(F, "set_built", lambda name: name in ("motions_pull", "motions_adam"))
     (path,) = F.fig03_pca_clusters("quick", data)  # five panels: two rows of three
     import matplotlib.image as mpimg
 
     h, w = mpimg.imread(path).shape[:2]
     assert 0.5 < h / w < 0.75, (h, w)
+    monkeypatch.setattr(F, "set_built", lambda name: name in ("motions_pull", "motions_walkcnp"))
+    assert F.pca_data("quick", "motions").arms["g"].cnp == "motions/walk-A-s0"  # its spec's CNP, not the T-pose
 
 
 def test_an_ablation_arm_is_built_when_every_job_of_it_is(monkeypatch):
