@@ -440,6 +440,14 @@ def test_the_motion_set_with_its_ablation_and_pull_arms(monkeypatch, figdir):
 
     h, w = mpimg.imread(path).shape[:2]
     assert 0.5 < h / w < 0.75, (h, w)
+    from pdlib.figures import plots
+
+    legends, save = [], plots.save_figure
+    monkeypatch.setattr(plots, "save_figure", lambda fig, name: (legends.append(
+        [t.get_text() for t in fig.axes[0].get_legend().get_texts()]), save(fig, name))[1])  # fmt: skip
+    F.fig05_explained_variance("quick", data)  # one legend line per arm, its Ky Fan bound in it, one for the dashes
+    assert len(legends[0]) == len(data.arms) + 1 and all("motion means" in t for t in legends[0][:-1])
+    assert legends[0][-1].startswith("dashed")
     monkeypatch.setattr(F, "set_built", lambda name: name in ("motions_pull", "motions_walkcnp"))
     assert F.pca_data("quick", "motions").arms["g"].cnp == "motions/walk-A-s0"  # its spec's CNP, not the T-pose
 

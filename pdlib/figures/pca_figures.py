@@ -334,16 +334,23 @@ def fig05_explained_variance(profile: str, data: PCAData | None = None) -> list[
 
     data = data or pca_data(profile)
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    bounds = False
     for arm in data.arms.values():
         s = arm_summary(arm)
         cum = s["pca"].cumulative()
-        (line,) = ax.plot(np.arange(1, len(cum) + 1), 100 * cum, "o-", ms=3,
-                          label=f"{arm.title} (N = {s['n']}; 80 % at {s['c80']} PCs)")  # fmt: skip
+        label = f"{arm.title} (N = {s['n']}; 80 % at {s['c80']} PCs"
         if not data.preview and len(set(arm.labels)) >= 2:  # what any k components could hold (Ky Fan)
             vs = PC.variance_split(arm.ps, arm.labels)
+            label += f"; motion means {100 * vs.between:.0f} %"
+        (line,) = ax.plot(np.arange(1, len(cum) + 1), 100 * cum, "o-", ms=3, label=label + ")")
+        if "motion means" in label:  # one legend line per arm: the dashed curve shares its colour
             bound = vs.bound_curve()[: len(cum)]
-            ax.plot(np.arange(1, len(bound) + 1), 100 * bound, "--", lw=1, color=line.get_color(),
-                    label=f"  at most (Ky Fan): motion means {100 * vs.between:.0f} % + within-motion directions")  # fmt: skip
+            ax.plot(np.arange(1, len(bound) + 1), 100 * bound, "--", lw=1, color=line.get_color())
+            bounds = True
+    if bounds:
+        ax.plot([], [], "--", lw=1, color="grey",
+                label="dashed, each arm's colour: the most any k PCs could hold (Ky Fan),\n"
+                      "its motions' means plus the within-motion directions")  # fmt: skip
     ax.axhline(80, color="grey", ls="--", lw=1)
     ax.axvline(12, color="grey", ls=":", lw=1)
     ax.text(12.3, 5, "12 PCs (paper)", fontsize=7, color="grey")
