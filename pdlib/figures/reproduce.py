@@ -351,7 +351,7 @@ FIGURES: dict[str, Figure] = {
     "fig03": Figure(lambda p: _pca_figures().fig03_pca_clusters(p), "Fig. 3", "policies of one motion, trained "
                     "from the T-pose CNP with lambda 0.02, cluster in the first two principal components of theta",
                     "8 DeepMimic motions x 5 seeds instead of 12 LaFan1 motions; arms (a) random init, (b) no pull, "
-                    "(d) a 10x pull, (e) the pull inside Adam, (f) a tenth of it and (g) (e) from the set's walk beside once built; the quick profile (and the full one until the motion set is "
+                    "(d) a 10x pull, (e) the pull inside Adam, (f) a tenth of it, (g) (e) from the set's walk and (h) the whole motion set made as (g) beside once built; the quick profile (and the full one until the motion set is "
                     "built) draws a preview of shipped policies (its title says so)",
                     measured=lambda: _pca_figures().measured_line()),
     "fig05": Figure(lambda p: _pca_figures().fig05_explained_variance(p), "Fig. 5", "the first 12 principal "
