@@ -325,8 +325,15 @@ md(r"""
   13.7 % (the motion set's 3.1, 0.4, 4.7, 5.1 %), the walks at 1.09-1.13 of their clip's speed
   (`pdlib set status motions_walkcnp`). So arm (e)'s cost was its start, not its pull; the motion
   set scaled alike would hold 0.85 in 12 components (an extrapolation from 12 policies, `python
-  tools/arm_compare.py`). `motions_fromwalk` (every motion x 5 seeds so) is the set that would
-  measure it; its build and numbers are in docs/policy-sets.md.
+  tools/arm_compare.py`). `motions_fromwalk` (every motion x 5 seeds so) measures it: arm (h).
+* Arm (h) is that set: the motion set's 40 jobs made as (g), from the walk with the pull inside
+  Adam (`motions_fromwalk`). Its first 12 components hold 84 % of the variance (the extrapolation above: 0.85; 8 reach
+  80 %; the motion set 61 % and 24), its motions' means 80 % (the motion set 51 %), its 2-D
+  silhouette 0.61 (0.62), and all eight motions imitate, the jumps too (median falls 9.8 % where
+  the motion set's are 46.9 %; Section 5 prints the shares, `pdlib set status motions_fromwalk` the
+  falls). The paper's Fig. 5 is reached here, but from a walk, not from the paper's T-pose: on
+  the T-pose set it stays unmet, and arm (h) says where the gap is (a start that already travels,
+  and a pull inside Adam), not that the motion set closes it.
 * Where the spread lives: the first layer (225 x 128 weights) holds 91 % of the seeds' spread
   within a motion, yet with it pinned exactly and the other layers as the motion set has them, the
   first 12 components would hold 0.738 (`python tools/arm_compare.py`, its last lines): a pull on
