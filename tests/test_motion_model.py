@@ -127,6 +127,8 @@ def test_paths_report_curvature_and_figures(tiny, figdir, monkeypatch):
     fig, path = MM.fig16(res, pca, ps, labels, extra=[("a straight line", line)])
     assert path == figdir / "fig16_pca_paths.png" and path.stat().st_size > 10_000
     assert any(ln.get_label() == "a straight line" and ln.get_linestyle() == ":" for ln in fig.axes[0].lines)
+    assert fig.axes[0].get_title() == "the motion set"  # another set's figure names that set
+    assert MM.fig16(res, pca, ps, labels, set_title="motions_fromwalk")[0].axes[0].get_title() == "motions_fromwalk"
     # the right panel: the walks' own 2-D PCA (fitted on the ZOOM motions' policies alone)
     from pdlib.policyset import pca as PCA
 

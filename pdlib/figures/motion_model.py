@@ -280,7 +280,7 @@ ZOOM = ("walk", "walk_fast", "walk_slow")
 """the motions whose own 2-D PCA is :func:`fig16`'s right-hand panel"""
 
 
-def fig16(results: list[dict], pca, ps, labels, name: str = "fig16_pca_paths", extra=()):
+def fig16(results: list[dict], pca, ps, labels, name: str = "fig16_pca_paths", extra=(), set_title="the motion set"):
     """The set's policies in its 2-D PCA coloured by motion, and every path through it, one colour
     per pair: each DDIM seed's generated path solid, the direct one dashed, the length over chord
     (in the set's 2-D PCA) in the legend (of a pooled path: the median over its seeds); ``extra``:
@@ -295,7 +295,7 @@ def fig16(results: list[dict], pca, ps, labels, name: str = "fig16_pca_paths", e
     theta = np.asarray(ps.theta, np.float64)
     near = np.array([x in ZOOM for x in labels])
     local = PCA.fit_pca(theta[near], 2) if near.sum() >= 3 else None
-    views = [(pca, "the motion set", "PC")] + ([(local, f"the 2-D PCA of {', '.join(ZOOM)} alone ({near.sum()} "
+    views = [(pca, set_title, "PC")] + ([(local, f"the 2-D PCA of {', '.join(ZOOM)} alone ({near.sum()} "
                                                  "policies)", "walks' PC")] if local is not None else [])  # fmt: skip
     fig, axes = plt.subplots(1, len(views), figsize=(6 * len(views), 5.6), squeeze=False)
     motions = sorted(set(labels))
@@ -507,7 +507,8 @@ def make_fig13_16(profile: str, model=None, set_name: str | None = None) -> list
     fig, png = IP.plot_paths([r for r in res if r["method"] != "condition_seed"], "fig13_14_interpolation")
     plt.close(fig)
     pca, ps, labels = set_pca(set_name)
-    fig, png16 = fig16(res, pca, ps, labels, extra=ft_lines() if set_name == MOTION_SET else ())
+    fig, png16 = fig16(res, pca, ps, labels, extra=ft_lines() if set_name == MOTION_SET else (),
+                       set_title="the motion set" if set_name == MOTION_SET else set_name)  # fmt: skip
     plt.close(fig)
     rep = report(res, pca, own_precision(model))
     out = figures_dir() / REPORT
