@@ -253,6 +253,11 @@ md(r"""
 * Its samples at a motion's centre are mostly copies of that motion's training seeds (the
   memorisation line of §5's printout): the model names clusters well, and between them it makes
   policies of its own.
+* The same model trained on `motions_fromwalk` (notebook 01's arm (h): every motion fine-tuned
+  from the walk) is no longer a switch: walk -> walk_fast falls in at most 1.2 % with the speed
+  rising step by step, walk -> walk_slow in at most 2.7 %, and its paths stay within 5-11 % of the
+  straight line in weight space; walk -> punch still fails, running midway (exercise 5;
+  docs/diffusion-notes.md has the table).
 
 ## Exercises
 
@@ -269,6 +274,12 @@ md(r"""
    `IP.weight_policy(a, b, s)` at a few s with `IP.measure_point`; then the motion set's pair. Does
    the line between a walk and a run stay standing? (`python tools/centre_probe.py` measures it for
    several pairs and the clusters' weight means; docs/diffusion-notes.md has its numbers.)
+5. Train the motion model on that set (about 30 min on one core: `MM.motion_model("full",
+   set_name="motions_fromwalk", out_dir=MM.model_dir("full", "motions_fromwalk"))`) and measure
+   its paths against that set's own ends, away from `figures/` (in a terminal, about 15 min:
+   `PDLIB_FIGURES=runs/fig13_fromwalk python tools/motion_model_paths.py
+   runs/dm_motions_fromwalk_full/checkpoint.pt`). Where does the walk -> punch path go in its
+   Fig. 16, and what does the character do there?
 """)
 
 nb = nbf.v4.new_notebook(cells=cells, metadata={"kernelspec": {"name": "python3", "display_name": "Python 3"}})
