@@ -161,7 +161,9 @@ md(r"""
 
 The paper's claim: the compact network reaches the same visual quality as one of AMP/ASE's size.
 `base/walk_scratch` (compact) and `base/walk_big` (1024-512 with input standardisation) were trained on
-the same clip with the same reward, from scratch, for the same wall time on the 2-core machine:
+the same clip with the same reward, from scratch, for the same wall time (25 min) on the 2-core machine.
+After 25 min neither falls in 256 rollouts (tracking error 0.026 m compact, 0.038 m big); the compact
+one, with four times the samples in that time (13.75M against 3.44M), is ahead on the way:
 
     pdlib train --motion walk --cnp none --max-minutes 25 --snapshot-minutes 5 --out runs/walk_scratch --name walk_scratch
     pdlib train --motion walk --cnp none --arch big --max-minutes 25 --snapshot-minutes 5 --out runs/walk_big --name walk_big
