@@ -158,7 +158,7 @@ def test_start_frames_agree_with_noise_free_rollouts_from_random_starts():
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
     import start_frames
 
-    pol = P.load(P.resolve("base/walk_D"))
+    pol = P.load(P.resolve("walk_morph/walk-D-s0"))  # a set's policy: falls from 3 of 37 frames in 2.5 s
     fr = start_frames.start_frames(pol, seconds=2.5)
     falls = ~np.isnan(fr["fell_at_s"])
     assert fr["num_starts"] == 37 and 0 < falls.sum() < 37  # frames before a heel strike fall on D

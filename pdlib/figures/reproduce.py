@@ -279,7 +279,7 @@ def _measured_walk() -> str:
     w, d = _metrics("base/walk"), _metrics("base/walk_D")
     return (f"base/walk: {_pct(w.get('fall_rate'))} falls, {w.get('tracking_error', float('nan')):.3f} m, "
             f"{w['samples_m']:.1f}M samples in {w['wall_min']:.0f} min; base/walk_D: {_pct(d.get('fall_rate'))} falls "
-            "(trained from the previous base/walk, under the previous observations)")
+            f"after {d['wall_min']:.0f} min of fine-tuning from base/walk")
 
 
 def _measured_hard() -> str:
