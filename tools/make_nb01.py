@@ -345,8 +345,8 @@ md(r"""
 
 1. Align before comparing: match the hidden units of `base/walk_scratch` to those of `base/walk`
    (e.g. `scipy.optimize.linear_sum_assignment` on the first layer's weight rows), apply it with
-   `permute_hidden`, and measure the distance again. How much of the 12 between them was the
-   ordering?
+   `permute_hidden`, and measure the distance again. How much of the distance between them
+   (printed in section 1) was the ordering?
 2. Project the walk_morph policies onto the components of the preview and find the direction in
    which body D (long legs) differs from A. Is it among the first ten components?
 3. Refit the motion set's PCA without walk_slow and walk_fast. Does the

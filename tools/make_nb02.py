@@ -161,15 +161,22 @@ md(r"""
 
 The paper's claim: the compact network reaches the same visual quality as one of AMP/ASE's size.
 `base/walk_scratch` (compact) and `base/walk_big` (1024-512 with input standardisation) were trained on
-the same clip with the same reward, from scratch, for the same wall time (25 min) on the 2-core machine.
-After 25 min neither falls in 256 rollouts (tracking error 0.026 m compact, 0.038 m big); the compact
-one, with four times the samples in that time (13.75M against 3.44M), is ahead on the way:
+the same clip with the same reward, from scratch, for the same wall time (25 min) on the 2-core machine
+(the cell below prints what each file reached and its 256-rollout evaluation):
 
     pdlib train --motion walk --cnp none --max-minutes 25 --snapshot-minutes 5 --out runs/walk_scratch --name walk_scratch
     pdlib train --motion walk --cnp none --arch big --max-minutes 25 --snapshot-minutes 5 --out runs/walk_big --name walk_big
 
 `pdlib.figures.reproduce.fig04_compact_vs_big` films both from the same start frame beside the reference
 and plots their quality against wall time (64 rollouts per snapshot, `pdlib curve`).
+""")
+code(r"""
+for name in ("walk_scratch", "walk_big"):
+    pol = P.load(base / f"{name}.policy")
+    ev = pol.meta["metrics"]["eval_256x10s_seed0"]
+    print(f"{name}: {pol.meta['num_params']:,} numbers, {pol.meta['samples'] / 1e6:.2f}M samples in "
+          f"{pol.meta['wall_s'] / 60:.0f} min; {100 * ev['fall_rate']:.1f} % falls, tracking error "
+          f"{ev['tracking_error']:.3f} m")
 """)
 code(r"""
 from pdlib.figures import reproduce
@@ -192,7 +199,8 @@ md(r"""
   the term's gradient as a plain step beside Adam's (inside Adam's loss the walk plateaued at
   58 % falls) and first moves the CNP's output bias to the new clip's mean pose (otherwise the
   arms keep the T-pose); both measured in the README's curves.
-* Compact and big reach the same quality on the walk (Fig. 4), the big one sooner.
+* Compact and big reach the same quality on the walk (Fig. 4); on two cores the compact one gets
+  there sooner, with about four times the samples in the same wall time.
 
 ## Exercises
 
