@@ -21,8 +21,8 @@ Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et 
   the T-pose common neighbour policy;
 * how to read the training curves and watch the result.
 
-**Time on a laptop CPU:** `quick` about 2 minutes (a 2-iteration training run, short videos);
-`full` about 6 minutes (a 200k-sample run and longer videos). The policies shown at the end were
+**Time on a laptop CPU:** `quick` under a minute (a 2-iteration training run, short videos);
+`full` about 1–2 minutes (a 200k-sample run and longer videos). The policies shown at the end were
 trained beforehand; how each was made is in the README's training notes, and policies trained
 since session 8 carry their recipe (`pdlib policy recipe FILE` prints it, `pdlib train --recipe
 FILE` reruns it; `base/walk.recipe.toml` is the walk's). Retraining them takes 12 minutes (T-pose)

@@ -19,7 +19,7 @@ Paper: *Policy-Space Diffusion for Physics-Based Character Animation* (Rocca et 
 * how the Diffusion Transformer (DiT) reads `[condition tokens | timestep token | layer tokens]`, and what *input-based conditioning* means: the condition is part of the generated content and is refreshed at every step;
 * how DDPM training (300 steps, linear betas 1e-4 → 1e-2) and DDIM sampling work on policies, and how to check that samples are not copies of the training set.
 
-**Time on a laptop CPU:** `quick` profile about 1–2 minutes (tiny model, 8 policies); `full` profile about 15–20 minutes (the `small` model trained on 40 policies until the validation loss plateaus).
+**Time on a laptop CPU:** `quick` profile under a minute (tiny model, 8 policies); `full` profile about 4 minutes (the `small` model trained on 40 policies until the validation loss plateaus, about 1,500 steps).
 
 > **Data.** Where the walk morphology set `walk_morph` has been built (`pdlib set build walk_morph`: walk policies fine-tuned from `base/walk` on the ten bodies A-J, `pdlib/data/policies/walk_morph/`), this notebook trains on its *train* split (the `quick` profile on 8 of its policies). Without it, it falls back to a clearly labelled **synthetic** set: a random base `theta` at default-init scale plus smooth nonlinear functions of the 10 body parameters. That exercises the machinery; it says nothing about motion quality.
 """)
