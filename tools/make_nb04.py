@@ -335,8 +335,8 @@ md(r"""
   conditioned on the 10 body scalars, 10 % held out. Any body (a preset blend, parameter values,
   the sliders) becomes a runnable policy file in well under a second of sampling.
 * Fig. 11 compares five methods with the same seeds and the same scoring, and the target check is
-  computed from them. Measured in session 11 (full profile, 18 test bodies x 200 rollouts): median
-  falls generated 1.0 %, RL test policies 3.8 %, naive 9.5 %, nearest body 7.5 %, linear 1.0 %:
+  computed from them. Measured in session 42 (full profile, 18 test bodies x 200 rollouts): median
+  falls generated 1.0 %, RL test policies 3.2 %, naive 9.2 %, nearest body 8.5 %, linear 1.0 %:
   the target is met (within 5 points of RL, and below naive wherever naive falls in more than
   20 %), by the model and by the linear regression. §5's printout is this run's numbers.
 * **The full model is a regression (session 10, `python tools/dm_normalization.py`,
@@ -351,16 +351,16 @@ md(r"""
   policies fall. The printout in §3 shows this run's numbers.
 * The memorisation check: the full model's samples lie 0.65 of the training policies' spacing from
   the nearest training policy (between them, not copies); the quick model's, 0.60.
-* Where it fails (§9, session 11, 100 rollouts of 10 s each): no method walks on a body whose
-  thighs are much shorter than its shins (99-100 % falls). On the other four bodies outside the
+* Where it fails (§9, session 42, 100 rollouts of 10 s each): no method walks on a body whose
+  thighs are much shorter than its shins (98-100 % falls). On the other four bodies outside the
   hull the generated policy falls in 0-24 %, about as often as the nearest body's, while the
-  linear regression, which matches the model inside the hull, extrapolates and falls in 37-100 %.
+  linear regression, which matches the model inside the hull, extrapolates and falls in 40-100 %.
   §9's printout is this run's numbers.
-* Fig. 12 (§10, session 12, full profile: 6 unseen terrains x the 18 test bodies, 64 rollouts
+* Fig. 12 (§10, session 42, full profile: 6 unseen terrains x the 18 test bodies, 64 rollouts
   each): the body + terrain model's policy falls less often than the body's flat-trained RL
-  policy in 66.7 % of the combinations, by +7.9 points on average (paper: 63.73 %, +9.24). The
-  body-only model manages +3.1 points, so the 12 terrain policies add about 5; a linear regression
-  on the same 12 scalars does better than both (92.6 %, +19.6): with every terrain policy on body
+  policy in 67.6 % of the combinations, by +6.9 points on average (paper: 63.73 %, +9.24). The
+  body-only model manages +1.6 points, so the 12 terrain policies add about 5; a linear regression
+  on the same 12 scalars does better than both (88.9 %, +17.3): with every terrain policy on body
   A, an additive model carries the terrain's effect over to every body. §10's printout is this
   run's numbers.
 * Memorisation and ONNX export work on generated policies like on trained ones.
