@@ -42,6 +42,23 @@ def _cmd_info(args: argparse.Namespace) -> int:
             lines.append(f"{mod} {getattr(m, '__version__', '?')}")
         except ImportError as e:  # report, do not fail: info is the tool for diagnosing installs
             lines.append(f"{mod} MISSING ({e})")
+    from pdlib import config
+
+    installed = {}
+    for line in lines[2:]:
+        name, _, version = line.partition(" ")
+        installed[name] = None if version.startswith("MISSING") else version
+    try:
+        pins = config.pinned_versions()
+    except ValueError as e:
+        lines.append(f"constraints: unreadable ({e})")
+        pins = {}
+    if pins:
+        off = config.version_mismatches(installed, pins)
+        lines.append(f"versions the figures were made with ({config.CONSTRAINTS_FILE}): "
+                     + ("all installed" if not off else "differ: " + "; ".join(off)
+                        + f": some rollouts, so fall rates, can differ from figures/; for the exact numbers "
+                        f"pip install -e . -c {config.CONSTRAINTS_FILE}"))  # fmt: skip
     lines.append(f"OpenGL backend: {render.gl_backend_report()}")
     try:
         clips = motion.available_clips()

@@ -148,6 +148,47 @@ def _library_versions() -> dict:
             "mujoco": mujoco.__version__}  # fmt: skip
 
 
+CONSTRAINTS_FILE = "constraints.txt"
+"""The library versions that made the committed figures, pinned for ``pip install -c`` (repo root)"""
+
+
+def pinned_versions(path: str | Path | None = None) -> dict[str, str]:
+    """``{package: version}`` of the ``name==version`` lines of :data:`CONSTRAINTS_FILE` (default:
+    the checkout's; ``{}`` where there is none, e.g. an installed wheel). Other lines are refused."""
+    if path is None:
+        root = repo_root()
+        if root is None or not (root / CONSTRAINTS_FILE).is_file():
+            return {}
+        path = root / CONSTRAINTS_FILE
+    pins = {}
+    for n, line in enumerate(Path(path).read_text().splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        name, sep, version = line.partition("==")
+        if not sep or not name.strip() or not version.strip():
+            raise ValueError(f"{path}:{n}: expected 'package==version', got {line!r}")
+        pins[name.strip().lower()] = version.strip()
+    return pins
+
+
+def _same_release(installed: str, pinned: str) -> bool:
+    """``2.13.0+cpu`` is ``2.13.0`` (a local build label, as pip's ``==`` reads it)."""
+    return installed.split("+", 1)[0] == pinned.split("+", 1)[0]
+
+
+def version_mismatches(installed: dict[str, str], pins: dict[str, str] | None = None) -> list[str]:
+    """``"mujoco 4.1.0 (the figures: 4.2.0)"`` for every pinned package whose installed version
+    differs (``installed``: ``{package: version}``, a missing package as ``None``)."""
+    pins = pinned_versions() if pins is None else pins
+    out = []
+    for name, want in pins.items():
+        have = installed.get(name)
+        if have is None or not _same_release(have, want):
+            out.append(f"{name} {have or 'missing'} (the figures: {want})")
+    return out
+
+
 def dataclass_fields(module: str, cls: str) -> dict[str, tuple[object, str]]:
     """``{field: (default, docstring)}`` of a config dataclass, read from its source without
     importing the module (so ``pdlib --help`` stays instant while the CLI takes every default and

@@ -10,6 +10,17 @@ def test_info(capsys):
     assert cli.main(["info"]) == 0
     out = capsys.readouterr().out
     assert "mujoco" in out and "OpenGL backend" in out and "motion clips (15)" in out
+    assert "versions the figures were made with (constraints.txt): " in out
+
+
+def test_info_says_where_the_versions_differ_from_the_figures(capsys, monkeypatch):
+    from pdlib import config
+
+    monkeypatch.setattr(config, "pinned_versions", lambda: {"mujoco": "0.0.1", "numpy": __import__("numpy").__version__})
+    assert cli.main(["info"]) == 0
+    line = [x for x in capsys.readouterr().out.splitlines() if x.startswith("versions the figures")][0]
+    assert "differ: mujoco " in line and "(the figures: 0.0.1)" in line and "numpy" not in line
+    assert line.endswith("pip install -e . -c constraints.txt")
 
 
 def test_python_dash_m():

@@ -126,3 +126,39 @@ def test_progress_bars_follow_the_caller_unless_pdlib_no_progress_is_set(monkeyp
     assert not progress_bar(total=3).disable
     monkeypatch.setenv(NO_PROGRESS_ENV, "1")
     assert progress_bar(total=3).disable  # whatever the caller asks
+
+
+def test_constraints_pin_the_newest_versions_the_shipped_files_were_made_with():
+    """constraints.txt (pip install -c) names the versions the figures were made with: every pin
+    parses, and no shipped policy file records a newer MuJoCo, NumPy or PyTorch than its pin."""
+    from packaging.version import Version
+
+    from pdlib import config
+    from pdlib.rl import policy as P
+
+    pins = config.pinned_versions()
+    assert {"mujoco", "numpy", "torch"} <= set(pins)
+    seen = {"mujoco": set(), "numpy": set(), "torch": set()}
+    for f in sorted((config.data_dir() / "policies").rglob("*.policy")):
+        made = P.load(f).meta.get("made_with") or {}
+        for lib in seen:
+            if made.get(lib):
+                seen[lib].add(Version(made[lib]).base_version)
+    for lib, versions in seen.items():
+        assert versions, f"no shipped file records its {lib} version"
+        assert max(versions, key=Version) == Version(pins[lib]).base_version, (lib, sorted(versions), pins[lib])
+
+
+def test_version_mismatches_and_bad_constraint_lines(tmp_path):
+    from pdlib import config
+
+    f = tmp_path / "c.txt"
+    f.write_text("# comment\nmujoco==4.2.0  # the physics\n\ntorch==2.13.0\n")
+    pins = config.pinned_versions(f)
+    assert pins == {"mujoco": "4.2.0", "torch": "2.13.0"}
+    assert config.version_mismatches({"mujoco": "4.2.0", "torch": "2.13.0+cpu"}, pins) == []  # a local label is the release
+    assert config.version_mismatches({"mujoco": "4.1.0", "torch": None}, pins) == [
+        "mujoco 4.1.0 (the figures: 4.2.0)", "torch missing (the figures: 2.13.0)"]
+    f.write_text("mujoco>=4\n")
+    with pytest.raises(ValueError, match=r"c.txt:1: expected 'package==version'"):
+        config.pinned_versions(f)
