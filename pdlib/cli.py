@@ -35,19 +35,18 @@ def _cmd_info(args: argparse.Namespace) -> int:
     from pdlib.body import motion
     from pdlib.sim import render
 
+    from pdlib import config
+
     lines = [f"pdlib {__version__}", f"python {platform.python_version()} ({sys.executable})"]
+    installed = {}  # {module: version or None}, checked against constraints.txt below
     for mod in ("numpy", "scipy", "torch", "mujoco", "matplotlib", "sklearn", "mediapy", "ipywidgets"):
         try:
             m = __import__(mod)
-            lines.append(f"{mod} {getattr(m, '__version__', '?')}")
+            installed[mod] = getattr(m, "__version__", "?")
+            lines.append(f"{mod} {installed[mod]}")
         except ImportError as e:  # report, do not fail: info is the tool for diagnosing installs
+            installed[mod] = None
             lines.append(f"{mod} MISSING ({e})")
-    from pdlib import config
-
-    installed = {}
-    for line in lines[2:]:
-        name, _, version = line.partition(" ")
-        installed[name] = None if version.startswith("MISSING") else version
     try:
         pins = config.pinned_versions()
     except ValueError as e:

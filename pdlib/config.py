@@ -149,7 +149,7 @@ def _library_versions() -> dict:
 
 
 CONSTRAINTS_FILE = "constraints.txt"
-"""The library versions that made the committed figures, pinned for ``pip install -c`` (repo root)"""
+"""The library versions of the last full reproduction, pinned for ``pip install -c`` (repo root)"""
 
 
 def pinned_versions(path: str | Path | None = None) -> dict[str, str]:
@@ -177,10 +177,10 @@ def _same_release(installed: str, pinned: str) -> bool:
     return installed.split("+", 1)[0] == pinned.split("+", 1)[0]
 
 
-def version_mismatches(installed: dict[str, str], pins: dict[str, str] | None = None) -> list[str]:
+def version_mismatches(installed: dict[str, str | None], pins: dict[str, str]) -> list[str]:
     """``"mujoco 4.1.0 (the figures: 4.2.0)"`` for every pinned package whose installed version
-    differs (``installed``: ``{package: version}``, a missing package as ``None``)."""
-    pins = pinned_versions() if pins is None else pins
+    differs (``installed``: ``{package: version}``, a missing package as ``None``; ``pins``:
+    :func:`pinned_versions`)."""
     out = []
     for name, want in pins.items():
         have = installed.get(name)
